@@ -1,0 +1,1 @@
+"""Model, camera, silhouettes, likelihood and fitting, composed from silpose.kernels."""

@@ -1,0 +1,71 @@
+"""The one place that initialises Taichi.
+
+Every kernel wrapper calls :func:`ensure` before its first launch, so user code
+never has to touch ``ti.init``. The architecture comes from :func:`init`'s
+``arch`` argument, else the ``SILPOSE_ARCH`` environment variable (``cpu``,
+``cuda``, ``vulkan``, ``metal``, ``gpu``), else the CPU. ``SILPOSE_THREADS``
+sets the CPU thread count. The offline cache is on, so kernels compile once per
+machine, not once per process.
+"""
+
+from __future__ import annotations
+
+import os
+
+import taichi as ti
+
+_ARCHES = {
+    "cpu": ti.cpu,
+    "cuda": ti.cuda,
+    "vulkan": ti.vulkan,
+    "metal": ti.metal,
+    "gpu": ti.gpu,
+}
+
+_state: dict = {}
+
+
+def init(arch: str | None = None, threads: int | None = None, *, debug: bool = False) -> str:
+    """Initialise Taichi once and return the name of the architecture in use.
+
+    Calling it again with the same settings is a no-op; asking for a different
+    architecture after initialisation raises ``RuntimeError`` (Taichi cannot
+    switch without discarding every field and compiled kernel).
+    """
+    name = (arch or os.environ.get("SILPOSE_ARCH") or "cpu").lower()
+    if name not in _ARCHES:
+        raise ValueError(f"unknown Taichi arch {name!r}; choose one of {sorted(_ARCHES)}")
+    if _state:
+        if arch is not None and name != _state["requested"]:
+            raise RuntimeError(
+                f"Taichi already initialised on {_state['arch']}; cannot switch to {name}"
+            )
+        return _state["arch"]
+    if threads is None and os.environ.get("SILPOSE_THREADS"):
+        threads = int(os.environ["SILPOSE_THREADS"])
+    kwargs = dict(arch=_ARCHES[name], offline_cache=True, log_level=ti.WARN, debug=debug,
+                  default_fp=ti.f32, default_ip=ti.i32)
+    if threads:
+        kwargs["cpu_max_num_threads"] = int(threads)
+    ti.init(**kwargs)
+    _state.update(requested=name, arch=str(ti.lang.impl.current_cfg().arch).split(".")[-1],
+                  threads=threads or os.cpu_count())
+    return _state["arch"]
+
+
+def ensure() -> None:
+    """Initialise with the defaults if nobody has yet."""
+    if not _state:
+        init()
+
+
+def arch() -> str:
+    """Name of the architecture Taichi runs on (initialising if needed)."""
+    ensure()
+    return _state["arch"]
+
+
+def threads() -> int:
+    """CPU threads Taichi may use."""
+    ensure()
+    return int(_state["threads"])

@@ -1,0 +1,1 @@
+"""Sources, tracker, MCAP logs, benchmarks and the ``silpose`` command line."""

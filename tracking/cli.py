@@ -1,0 +1,115 @@
+"""The ``silpose`` command line: a thin layer over the engine and the tracker.
+
+User errors (bad files, bad values) print one line ``silpose: error: ...`` and
+exit with status 2; Ctrl-C exits with 130. Tracebacks are for bugs only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+class UserError(Exception):
+    """A problem with the user's input, reported as one line."""
+
+
+# ----------------------------------------------------------------------------- render
+def _add_camera_flags(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("camera (a JSON file, or a look-at camera from flags)")
+    g.add_argument("--camera", metavar="CAM.json", help="camera JSON (see Camera.save)")
+    g.add_argument("--width", type=int, default=640)
+    g.add_argument("--height", type=int, default=480)
+    g.add_argument("--fov", type=float, default=50.0, help="vertical field of view, degrees")
+    g.add_argument("--eye", default="0,1.0,4.0", help="camera position x,y,z in metres")
+    g.add_argument("--target", default="0,0.9,0", help="point looked at x,y,z in metres")
+
+
+def camera_from_args(args):
+    from silpose.engine import Camera
+
+    if args.camera:
+        return Camera.load(args.camera)
+    eye = _floats(args.eye, 3, "--eye")
+    target = _floats(args.target, 3, "--target")
+    return Camera.look_at(eye, target, width=args.width, height=args.height, fov_y_deg=args.fov)
+
+
+def _floats(text: str, n: int, flag: str) -> tuple:
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != n:
+        raise UserError(f"{flag} expects {n} comma-separated numbers, got {text!r}")
+    return vals
+
+
+def cmd_render(args) -> int:
+    import cv2
+
+    from silpose.engine import BodyModel, draw_model
+
+    model = BodyModel.default()
+    params = model.load_pose(args.pose) if args.pose else model.rest_pose()
+    camera = camera_from_args(args)
+    image = draw_model(model, params, camera)
+    if not cv2.imwrite(args.output, image):
+        raise UserError(f"cannot write image {args.output!r}")
+    print(f"wrote {args.output} ({camera.width}x{camera.height})")
+    return 0
+
+
+# ----------------------------------------------------------------------------- bench
+def cmd_bench(args) -> int:
+    from silpose.kernels import runtime
+    from silpose.tracking import bench
+
+    if args.arch:
+        runtime.init(arch=args.arch)
+    bench.run(args.suite or None, quick=args.quick, json_path=args.json)
+    return 0
+
+
+# ----------------------------------------------------------------------------- parser
+def build_parser() -> argparse.ArgumentParser:
+    from silpose import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="silpose", description="3D human pose from silhouettes (Sminchisescu & Telea 2002).")
+    parser.add_argument("--version", action="version", version=f"silpose {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser("render", help="draw the body model at a pose to a PNG")
+    p.add_argument("--pose", metavar="POSE.json", help="pose JSON {name: value}; default rest pose")
+    p.add_argument("-o", "--output", default="render.png", help="output PNG")
+    _add_camera_flags(p)
+    p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("bench", help="benchmarks, each beside its peer, measured in the same run")
+    p.add_argument("--quick", action="store_true", help="small sizes and few repeats (< 1 min)")
+    p.add_argument("--suite", action="append", metavar="NAME", help="run only this suite (repeatable)")
+    p.add_argument("--json", metavar="FILE", help="write the results as JSON")
+    p.add_argument("--arch", help="Taichi arch (cpu, cuda, vulkan); default SILPOSE_ARCH or cpu")
+    p.set_defaults(func=cmd_bench)
+
+    # further commands register below (smooth, track, log)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("silpose: interrupted", file=sys.stderr)
+        return 130
+    except (UserError, ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"silpose: error: {msg}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
