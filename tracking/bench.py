@@ -20,14 +20,17 @@ import time
 from dataclasses import asdict, dataclass, field
 from typing import Callable
 
-SUITES: dict[str, Callable[[bool], list["Row"]]] = {}
+SUITES: dict[str, list[Callable[[bool], list["Row"]]]] = {}
 
 
 def suite(name: str):
-    """Register ``fn(quick: bool) -> list[Row]`` as the suite ``name``."""
+    """Register ``fn(quick: bool) -> list[Row]`` as part of the suite ``name``.
+
+    Several modules may add to one suite (``kernels`` has a module per kernel).
+    """
 
     def register(fn):
-        SUITES[name] = fn
+        SUITES.setdefault(name, []).append(fn)
         return fn
 
     return register
@@ -150,7 +153,7 @@ def run(names: list[str] | None = None, *, quick: bool = False, json_path: str |
     rows: list[Row] = []
     for name in names or list(SUITES):
         echo(f"# suite {name}{' (quick)' if quick else ''}")
-        got = SUITES[name](quick)
+        got = [row for fn in SUITES[name] for row in fn(quick)]
         echo(table(got))
         rows.extend(got)
     report = {"machine": machine(), "quick": quick, "results": [asdict(r) for r in rows]}
