@@ -1,0 +1,293 @@
+"""The MCAP run log: channels and schemas, round trip, crashes, and the ``silpose log`` CLI."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import textwrap
+
+import cv2
+import numpy as np
+import pytest
+from mcap.decoder import DecoderFactory as McapDecoderFactory
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+from silpose.tracking import log_summary, read_log
+from silpose.tracking.log import FrameRecord, Joint, Part, RunLog
+
+PARAM_NAMES = ["root_tx", "root_ty", "root_tz", "knee_l"]
+
+
+def rotation(axis: str, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    i, j = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}[axis]
+    r = np.eye(3)
+    r[i, i], r[i, j], r[j, i], r[j, j] = c, -s, s, c
+    return r
+
+
+def pose(axis: str, angle: float, t) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, :3], m[:3, 3] = rotation(axis, angle), t
+    return m
+
+
+def quat_to_matrix(q) -> np.ndarray:
+    x, y, z, w = q.x, q.y, q.z, q.w
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def make_fit(i: int, rng) -> dict:
+    return {"index": i, "time_s": i / 25, "param_names": PARAM_NAMES,
+            "params": rng.normal(size=len(PARAM_NAMES)).tolist(),
+            "energy": float(10 - i), "terms": {"area": 1.5 * i, "attraction": 0.25},
+            "iterations": 3 + i, "lambda": 1e-3, "status": "failed" if i == 2 else "converged",
+            "iou": 0.8 + 0.01 * i, "timings_ms": {"silhouette": 2.0, "fit": 8.0 + i}}
+
+
+def make_record(i: int, rng, size=(48, 64)) -> FrameRecord:
+    h, w = size
+    # smooth images, so that JPEG keeps them close to the original
+    ramp = np.add.outer(np.arange(h), np.arange(w)).astype(np.float64) * 255 / (h + w)
+    image = np.dstack([ramp, ramp[::-1], np.full_like(ramp, 40 + i)]).astype(np.uint8)
+    mask = rng.random(size) > 0.5
+    parts = [Part("torso", pose("y", 0.3 * i, [0, 1, 0]), (0.15, 0.3, 0.1), (1, 0, 0, 1)),
+             Part("head", pose("x", -0.4, [0, 1.6, 0.1 * i]), (0.1, 0.12, 0.1), (0, 1, 0, 0.5))]
+    root = pose("y", 0.2 * i, [0.1 * i, 0.9, 0])
+    hip = root @ pose("z", 0.5, [0.1, -0.05, 0])
+    knee = hip @ pose("x", -0.7 - 0.1 * i, [0, -0.45, 0])
+    joints = [Joint("pelvis", None, root), Joint("hip_l", "pelvis", hip), Joint("knee_l", "hip_l", knee)]
+    return FrameRecord(index=i, time_s=i / 25, fit=make_fit(i, rng), image=image, silhouette=mask,
+                       overlay=image[:, ::-1].copy(), parts=parts, joints=joints,
+                       ground_truth={"index": i, "param_names": PARAM_NAMES, "params": [0.0, 0.9, 0, i]})
+
+
+class JsonDecoderFactory(McapDecoderFactory):
+    def decoder_for(self, message_encoding, schema):
+        return json.loads if message_encoding == "json" else None
+
+
+@pytest.fixture
+def written(tmp_path, rng):
+    path = tmp_path / "run.mcap"
+    records = [make_record(i, rng) for i in range(6)]
+    with RunLog(path, metadata={"camera": {"fx": 500.0}, "source": "synthetic"}, flush_every=4) as log:
+        for rec in records:
+            log.write_frame(rec)
+    return path, records
+
+
+EXPECTED_SCHEMAS = {
+    "/config": ("silpose.Config", "jsonschema", "json"),
+    "/camera/image": ("foxglove.CompressedImage", "protobuf", "protobuf"),
+    "/silhouette": ("foxglove.CompressedImage", "protobuf", "protobuf"),
+    "/overlay": ("foxglove.CompressedImage", "protobuf", "protobuf"),
+    "/model/scene": ("foxglove.SceneUpdate", "protobuf", "protobuf"),
+    "/model/transforms": ("foxglove.FrameTransforms", "protobuf", "protobuf"),
+    "/ground_truth": ("silpose.GroundTruth", "jsonschema", "json"),
+    "/fit": ("silpose.Fit", "jsonschema", "json"),
+}
+
+
+def test_plain_mcap_reader_sees_every_channel_with_its_schema(written):
+    path, records = written
+    with open(path, "rb") as fh:
+        reader = make_reader(fh, validate_crcs=True,
+                             decoder_factories=[DecoderFactory(), JsonDecoderFactory()])
+        summary = reader.get_summary()
+        assert summary.statistics.chunk_count >= 2  # flushed mid-way, then at the end
+        assert summary.statistics.message_count == 1 + 7 * len(records)  # /config, then 7 per frame
+        channels = {c.topic: c for c in summary.channels.values()}
+        assert set(channels) == set(EXPECTED_SCHEMAS)
+        for topic, (name, schema_enc, msg_enc) in EXPECTED_SCHEMAS.items():
+            sc = summary.schemas[channels[topic].schema_id]
+            assert (sc.name, sc.encoding, channels[topic].message_encoding) == (name, schema_enc, msg_enc)
+            if schema_enc == "jsonschema":
+                assert json.loads(sc.data)["type"] == "object"
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        assert json.loads(meta["silpose"]["camera"]) == {"fx": 500.0}
+        assert meta["silpose"]["source"] == "synthetic"
+        assert "mcap" in json.loads(meta["silpose"]["versions"])
+        decoded = list(reader.iter_decoded_messages())
+
+    by_topic: dict[str, list] = {}
+    for _, channel, message, obj in decoded:
+        by_topic.setdefault(channel.topic, []).append((message, obj))
+    assert by_topic["/config"][0][1]["camera"] == {"fx": 500.0}
+    for i, rec in enumerate(records):
+        t = int(round(rec.time_s * 1e9))
+        for topic in EXPECTED_SCHEMAS.keys() - {"/config"}:
+            message, _ = by_topic[topic][i]
+            assert (message.log_time, message.sequence) == (t, rec.index)
+        assert by_topic["/fit"][i][1] == rec.fit
+        assert by_topic["/ground_truth"][i][1] == rec.ground_truth
+
+        img = by_topic["/camera/image"][i][1]
+        assert (img.format, img.frame_id, img.timestamp.ToNanoseconds()) == ("jpeg", "camera", t)
+        back = cv2.imdecode(np.frombuffer(img.data, np.uint8), cv2.IMREAD_COLOR)
+        assert np.abs(back.astype(int) - rec.image).mean() < 3
+        sil = by_topic["/silhouette"][i][1]
+        assert sil.format == "png"
+        np.testing.assert_array_equal(cv2.imdecode(np.frombuffer(sil.data, np.uint8), 0) > 0, rec.silhouette)
+        assert by_topic["/overlay"][i][1].format == "jpeg"
+
+        (entity,) = by_topic["/model/scene"][i][1].entities
+        assert entity.frame_id == "world" and len(entity.spheres) == len(rec.parts)
+        for sphere, part in zip(entity.spheres, rec.parts):
+            np.testing.assert_allclose([sphere.size.x, sphere.size.y, sphere.size.z],
+                                       2 * np.asarray(part.semi_axes))
+            p = sphere.pose
+            np.testing.assert_allclose([p.position.x, p.position.y, p.position.z], part.pose[:3, 3])
+            np.testing.assert_allclose(quat_to_matrix(p.orientation), part.pose[:3, :3], atol=1e-9)
+            np.testing.assert_allclose([sphere.color.r, sphere.color.g, sphere.color.b, sphere.color.a],
+                                       part.color)
+
+        # chaining the parent-relative transforms from "world" gives back the world poses
+        tfs = by_topic["/model/transforms"][i][1].transforms
+        assert [(tf.parent_frame_id, tf.child_frame_id) for tf in tfs] == [
+            ("world", "pelvis"), ("pelvis", "hip_l"), ("hip_l", "knee_l")]
+        world = {"world": np.eye(4)}
+        for tf in tfs:
+            rel = np.eye(4)
+            rel[:3, :3] = quat_to_matrix(tf.rotation)
+            rel[:3, 3] = tf.translation.x, tf.translation.y, tf.translation.z
+            world[tf.child_frame_id] = world[tf.parent_frame_id] @ rel
+        for joint in rec.joints:
+            np.testing.assert_allclose(world[joint.name], joint.pose, atol=1e-9)
+
+
+def test_read_log_gives_the_records_back(written):
+    path, records = written
+    frames = list(read_log(path, images=True))
+    assert [f.index for f in frames] == [r.index for r in records]
+    for f, r in zip(frames, records):
+        assert f.time_s == pytest.approx(r.time_s)
+        assert f.fit == r.fit and f.ground_truth == r.ground_truth
+        np.testing.assert_array_equal(f.silhouette, r.silhouette)
+        assert f.image.shape == r.image.shape and f.overlay.shape == r.overlay.shape
+    assert all(f.image is None for f in read_log(path))  # images only on request
+
+
+def test_summary_statistics(written):
+    path, records = written
+    s = log_summary(path)
+    assert (s["frames"], s["truncated"], s["problem"]) == (6, False, None)
+    assert s["time_span_s"] == pytest.approx([0.0, 5 / 25])
+    counts = {c["topic"]: c["messages"] for c in s["channels"]}
+    assert counts["/fit"] == 6 and counts["/config"] == 1
+    st = s["stats"]
+    assert st["mean_iou"] == pytest.approx(np.mean([r.fit["iou"] for r in records]))
+    assert st["mean_energy"] == pytest.approx(7.5)
+    assert st["failures"] == 1 and st["status_counts"] == {"converged": 5, "failed": 1}
+    assert st["mean_ms"] == pytest.approx(10.0 + 2.5)
+    assert s["config"]["source"] == "synthetic"
+
+
+def test_images_can_be_left_out_or_subsampled(tmp_path, rng):
+    counts = {}
+    for images, every in ((False, 1), (True, 3)):
+        path = tmp_path / f"{images}-{every}.mcap"
+        with RunLog(path, metadata={}, images=images, image_every=every) as log:
+            for i in range(7):
+                log.write_frame(make_record(i, rng))
+        counts[images] = {c["topic"]: c["messages"] for c in log_summary(path)["channels"]}
+    assert not {"/camera/image", "/silhouette", "/overlay"} & set(counts[False])
+    assert counts[False]["/fit"] == 7
+    assert counts[True]["/camera/image"] == counts[True]["/overlay"] == 3  # frames 0, 3, 6
+
+
+def test_bad_records_are_refused_at_the_door(tmp_path, rng):
+    with RunLog(tmp_path / "r.mcap", metadata={}) as log:
+        rec = make_record(0, rng)
+        rec.fit = {**rec.fit, "index": 5}
+        with pytest.raises(ValueError, match="fit\\['index'\\]"):
+            log.write_frame(rec)
+        rec = make_record(1, rng)
+        rec.joints = [Joint("knee", "hip", np.eye(4))]
+        with pytest.raises(ValueError, match="unknown parent"):
+            log.write_frame(rec)
+    with pytest.raises(ValueError, match="compression"):
+        RunLog(tmp_path / "s.mcap", metadata={}, compression="gzip")
+
+
+def test_not_an_mcap_file(tmp_path):
+    bad = tmp_path / "bad.mcap"
+    bad.write_text("hello, I am text\n")
+    with pytest.raises(ValueError, match="not an MCAP file"):
+        log_summary(bad)
+
+
+# ----------------------------------------------------------------------------- crashes
+CHILD = textwrap.dedent("""
+    import sys, time
+    import numpy as np
+    sys.path.insert(0, {tests!r})
+    from test_log import make_record
+    from silpose.tracking.log import RunLog
+
+    rng = np.random.default_rng(0)
+    mode = sys.argv[1]
+    try:
+        with RunLog(sys.argv[2], metadata={{"mode": mode}}, flush_every=2) as log:
+            i = 0
+            while True:
+                if log.write_frame(make_record(i, rng)):
+                    print("flushed", log.frames_flushed, flush=True)
+                    if mode == "kill" and log.frames_flushed == 6:
+                        log.write_frame(make_record(i + 1, rng))  # never flushed
+                        print("waiting", flush=True)
+                        time.sleep(60)
+                i += 1
+                time.sleep(0.01)
+    except KeyboardInterrupt:
+        print("closed", log.frames_written, flush=True)
+""")
+
+
+def run_child(mode: str, path, until: str, sig: int) -> list[str]:
+    import pathlib
+
+    code = CHILD.format(tests=str(pathlib.Path(__file__).parent))
+    proc = subprocess.Popen([sys.executable, "-c", code, mode, str(path)],
+                            stdout=subprocess.PIPE, text=True)
+    lines = []
+    try:
+        for line in proc.stdout:
+            lines.append(line.strip())
+            if line.strip() == until:
+                proc.send_signal(sig)
+                break
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    return lines + out.split("\n")
+
+
+def test_sigkill_leaves_every_flushed_frame_readable(tmp_path):
+    path = tmp_path / "killed.mcap"
+    run_child("kill", path, "waiting", signal.SIGKILL)
+    with pytest.raises(Exception):  # the plain reader needs the footer
+        with open(path, "rb") as fh:
+            make_reader(fh).get_summary()
+    s = log_summary(path)
+    assert s["truncated"] and s["frames"] == 6  # the 7th frame was never flushed
+    assert [f.index for f in read_log(path)] == list(range(6))
+    assert s["config"]["mode"] == "kill"
+
+
+def test_sigint_closes_the_file_cleanly(tmp_path):
+    path = tmp_path / "interrupted.mcap"
+    lines = run_child("int", path, "flushed 4", signal.SIGINT)
+    closed = [ln for ln in lines if ln.startswith("closed")]
+    assert closed, lines
+    written = int(closed[0].split()[1])
+    s = log_summary(path)
+    assert not s["truncated"] and s["frames"] == written >= 4
+    with open(path, "rb") as fh:
+        assert make_reader(fh).get_summary().statistics.channel_message_counts
