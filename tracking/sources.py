@@ -1,0 +1,229 @@
+"""Frame sources: a video file, a folder of images, or the built-in demo.
+
+:func:`open_source` picks one from a path (or ``None`` for the demo) and checks
+it at the door: a source that opens has at least one readable frame in the
+requested range. Each source is an iterable of :class:`Frame` that can be
+iterated more than once, with ``name``, ``fps``, ``size`` ``(width, height)``
+and ``len()`` where the number of frames is known.
+
+Frame times are ``index / fps`` for videos and folders, so a log's time axis
+is the video's own. A folder of images plays at :data:`FOLDER_FPS` frames per
+second unless ``fps`` is given.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Iterator
+
+import numpy as np
+
+from .cli import UserError
+
+__all__ = ["FOLDER_FPS", "IMAGE_SUFFIXES", "Frame", "FolderSource", "VideoSource", "open_source"]
+
+#: Frame rate of a folder of images when none is given.
+FOLDER_FPS = 25.0
+#: File name endings read from a folder of images (case-insensitive).
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm", ".pnm")
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One frame: index in the source, time in seconds, BGR uint8 image ``(H, W, 3)``."""
+
+    index: int
+    time_s: float
+    image: np.ndarray
+
+
+def natural_key(name: str) -> list:
+    """Sort key that orders ``frame2`` before ``frame10`` (digit runs compare as numbers)."""
+    return [int(tok) if tok.isdigit() else tok.lower() for tok in re.split(r"(\d+)", name)]
+
+
+class _Range:
+    """The ``start``/``frames`` selection shared by the sources, checked at the door."""
+
+    def __init__(self, start: int, frames: int | None):
+        if not isinstance(start, int) or start < 0:
+            raise UserError(f"--start must be a whole number >= 0, got {start!r}")
+        if frames is not None and (not isinstance(frames, int) or frames < 1):
+            raise UserError(f"--frames must be a whole number >= 1, got {frames!r}")
+        self.start, self.frames = start, frames
+
+    def count(self, total: int | None) -> int | None:
+        """Frames in the range given the source's total (``None``: unknown)."""
+        if total is None:
+            return self.frames
+        left = total - self.start
+        return left if self.frames is None else min(left, self.frames)
+
+    def beyond_end(self, name: str, total: int | None) -> UserError:
+        of = f" ({total} frames)" if total is not None else ""
+        return UserError(f"--start {self.start} is beyond the end of {name}{of}")
+
+
+class VideoSource:
+    """Frames of a video file, decoded with OpenCV's ``VideoCapture``.
+
+    Seeks to ``start`` with ``CAP_PROP_POS_FRAMES`` where the backend lands on
+    exactly that frame, else reads and drops the frames before it. ``len()``
+    comes from the container's frame count, which some formats lack or
+    estimate; iteration stops at the last frame that decodes.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, start: int = 0, frames: int | None = None):
+        import cv2
+
+        self.path = Path(path)
+        self.name = self.path.name
+        self._range = _Range(start, frames)
+        cap = self._open()
+        try:
+            ok, first = cap.read()
+            if not ok:
+                raise UserError(f"cannot read any frame from {self.path} (corrupt or unsupported video)")
+            fps = cap.get(cv2.CAP_PROP_FPS)
+            self.fps = float(fps) if fps and np.isfinite(fps) and fps > 0 else FOLDER_FPS
+            n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+            self._total = n if n > 0 else None
+            self.size = (first.shape[1], first.shape[0])
+            past_end = self._total is not None and start >= self._total
+            if start and (past_end or not (self._seek(cap, start) and cap.grab())):
+                raise self._range.beyond_end(self.name, self._total)
+        finally:
+            cap.release()
+
+    def _open(self):
+        import cv2
+
+        cap = cv2.VideoCapture(str(self.path))
+        if not cap.isOpened():
+            raise UserError(f"cannot open video {self.path} (corrupt or unsupported format)")
+        return cap
+
+    @staticmethod
+    def _seek(cap, index: int) -> bool:
+        """Position ``cap`` before frame ``index``; False when the video ends earlier."""
+        import cv2
+
+        if cap.set(cv2.CAP_PROP_POS_FRAMES, index) and int(cap.get(cv2.CAP_PROP_POS_FRAMES)) == index:
+            return True
+        cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
+        return all(cap.grab() for _ in range(index))
+
+    def __len__(self) -> int:
+        n = self._range.count(self._total)
+        if n is None:
+            raise TypeError(f"the number of frames of {self.name} is unknown")
+        return n
+
+    def __iter__(self) -> Iterator[Frame]:
+        start, limit = self._range.start, self._range.count(self._total)
+        cap = self._open()
+        try:
+            if start and not self._seek(cap, start):
+                return
+            i = 0
+            while limit is None or i < limit:
+                ok, image = cap.read()
+                if not ok:
+                    return
+                yield Frame(start + i, (start + i) / self.fps, image)
+                i += 1
+        finally:
+            cap.release()
+
+
+class FolderSource:
+    """Frames from the images of a folder, in natural order of their names.
+
+    Every image must decode and have the size of the first; a grey image is
+    read as BGR.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, start: int = 0, frames: int | None = None,
+                 fps: float = FOLDER_FPS):
+        if not fps > 0:
+            raise UserError(f"fps must be > 0, got {fps!r}")
+        self.path = Path(path)
+        self.name = self.path.name
+        self.fps = float(fps)
+        self._range = _Range(start, frames)
+        entries = [p for p in self.path.iterdir() if p.is_file()]
+        if not entries:
+            raise UserError(f"folder {self.path} is empty")
+        files = sorted((p for p in entries if p.suffix.lower() in IMAGE_SUFFIXES),
+                       key=lambda p: natural_key(p.name))
+        if not files:
+            raise UserError(f"no images in folder {self.path} (looked for {', '.join(IMAGE_SUFFIXES)})")
+        if start >= len(files):
+            raise self._range.beyond_end(self.name, len(files))
+        self.files = files[start:][: frames]
+        first = self._read(self.files[0])
+        self.size = (first.shape[1], first.shape[0])
+
+    @staticmethod
+    def _read(file: Path) -> np.ndarray:
+        import cv2
+
+        image = cv2.imread(str(file), cv2.IMREAD_COLOR)
+        if image is None:
+            raise UserError(f"cannot read image {file}")
+        return image
+
+    def __len__(self) -> int:
+        return len(self.files)
+
+    def __iter__(self) -> Iterator[Frame]:
+        for k, file in enumerate(self.files):
+            image = self._read(file)
+            if (image.shape[1], image.shape[0]) != self.size:
+                raise UserError(f"image {file} is {image.shape[1]}x{image.shape[0]}, "
+                                f"the folder's first is {self.size[0]}x{self.size[1]}")
+            index = self._range.start + k
+            yield Frame(index, index / self.fps, image)
+
+
+def open_source(path_or_none: str | os.PathLike | None, *, start: int = 0,
+                frames: int | None = None) -> Iterable[Frame]:
+    """Open a video file, a folder of images, or (``None``) the built-in demo.
+
+    Parameters
+    ----------
+    path_or_none
+        A video file OpenCV decodes, a folder of images, or ``None``.
+    start
+        Index of the first frame to read.
+    frames
+        Read at most this many frames (``None``: to the end).
+
+    Returns
+    -------
+    An iterable of :class:`Frame` with ``name``, ``fps``, ``size`` and, where
+    known, ``len()``.
+
+    Raises
+    ------
+    UserError
+        A missing path, a video that does not open or decode, an empty folder
+        or one without images, ``start`` beyond the end; a one-line message.
+    """
+    if path_or_none is None:
+        try:
+            from .demo import DemoSource
+        except ModuleNotFoundError as exc:
+            if exc.name != f"{__package__}.demo":
+                raise
+            raise UserError("built-in demo not available") from None
+        return DemoSource(start=start, frames=frames)
+    path = Path(path_or_none)
+    if not path.exists():
+        raise UserError(f"no such file or folder: {path}")
+    if path.is_dir():
+        return FolderSource(path, start=start, frames=frames)
+    return VideoSource(path, start=start, frames=frames)
