@@ -2,5 +2,9 @@
 
 from . import runtime
 from .fmm import March, distance_transform, inward_distance, march
+from .raster import (Raster, rasterize, signed_area, triangle_pixel_area, visible_nodes,
+                     visible_triangles)
 
-__all__ = ["runtime", "March", "distance_transform", "inward_distance", "march"]
+__all__ = ["runtime", "March", "distance_transform", "inward_distance", "march",
+           "Raster", "rasterize", "signed_area", "triangle_pixel_area", "visible_nodes",
+           "visible_triangles"]

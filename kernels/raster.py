@@ -1,0 +1,442 @@
+"""Z-buffered triangle rasterisation and the visibility it gives (paper, Sec. 4.1).
+
+Sminchisescu & Telea compute node visibility and the model's area "using the
+frame and z buffers". :func:`rasterize` is that buffer pair: for every pixel the
+depth of the nearest surface and the id of the triangle it belongs to. The other
+functions here are small numpy steps built on it: :func:`visible_nodes`,
+:func:`visible_triangles` (the paper's rule), :func:`triangle_pixel_area` and
+:func:`signed_area` (eq. 2).
+
+Conventions: pixel centres at integer coordinates, ``x`` = column, ``y`` = row
+(OpenCV), ``depth`` = camera-frame ``z`` (positive in front of the camera).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import taichi as ti
+
+from . import runtime
+
+__all__ = ["Raster", "rasterize", "visible_nodes", "visible_triangles",
+           "triangle_pixel_area", "signed_area"]
+
+
+@dataclass
+class Raster:
+    """The frame and z buffers of one rasterisation.
+
+    Attributes
+    ----------
+    depth : float32 (H, W)
+        Camera-frame ``z`` of the nearest surface at each pixel centre, ``+inf``
+        where no triangle covers the pixel.
+    triangle_id : int32 (H, W)
+        Index of the triangle that owns ``depth`` at each pixel, ``-1`` where empty.
+    """
+
+    depth: np.ndarray
+    triangle_id: np.ndarray
+
+    @property
+    def mask(self) -> np.ndarray:
+        """bool (H, W): pixels covered by at least one triangle (the model silhouette)."""
+        return self.triangle_id >= 0
+
+
+# --------------------------------------------------------------------------- kernels
+# A pixel's z-buffer entry is one 64-bit key: the float32 bits of its depth in the
+# high word (positive floats order like their bit patterns) and the triangle id in
+# the low word. ``atomic_min`` on the key keeps the nearest depth and, on an exact
+# depth tie, the smaller triangle id: deterministic whatever the thread order.
+# EMPTY is the key of (depth=+inf, id=0xFFFFFFFF), which decodes to (+inf, -1).
+
+
+@ti.func
+def _empty_key() -> ti.i64:
+    return (ti.i64(0x7F800000) << 32) | ((ti.i64(1) << 32) - 1)
+
+
+@ti.func
+def _edge(ax: ti.f32, ay: ti.f32, bx: ti.f32, by: ti.f32):
+    """Directed edge a->b in a canonical form: (ox, oy, dx, dy, sign, top_left).
+
+    The edge function is ``sign * (dx * (py - oy) - dy * (px - ox))``, computed from
+    the endpoints in lexicographic order whichever way the edge is directed, so
+    the two triangles sharing an edge get exactly opposite values (watertight in
+    floating point). ``top_left`` says whether pixel centres exactly on the edge
+    belong to the triangle (see :func:`rasterize`, Notes).
+    """
+    s = ti.f32(1.0)
+    tl = (by < ay) or (by == ay and bx > ax)
+    ox, oy, dx, dy = ax, ay, bx - ax, by - ay
+    if bx < ax or (bx == ax and by < ay):
+        ox, oy, dx, dy = bx, by, ax - bx, ay - by
+        s = -1.0
+    return ox, oy, dx, dy, s, tl
+
+
+@ti.func
+def _draw(x0: ti.f32, y0: ti.f32, w0: ti.f32, x1: ti.f32, y1: ti.f32, w1: ti.f32,
+          x2: ti.f32, y2: ti.f32, w2: ti.f32, tid: ti.i32, keys: ti.template(),
+          height: ti.i32, width: ti.i32):
+    """Scan one triangle (vertices in front of the near plane, ``w`` = 1/z) into ``keys``."""
+    o0x, o0y, d0x, d0y, s0, t0 = _edge(x1, y1, x2, y2)   # opposite vertex 0
+    o1x, o1y, d1x, d1y, s1, t1 = _edge(x2, y2, x0, y0)   # opposite vertex 1
+    o2x, o2y, d2x, d2y, s2, t2 = _edge(x0, y0, x1, y1)   # opposite vertex 2
+    twice_area = s2 * (d2x * (y2 - o2y) - d2y * (x2 - o2x))
+    if twice_area != 0.0:
+        flip = ti.f32(1.0)
+        if twice_area < 0.0:        # clockwise in the axes: flip every edge so the inside is > 0
+            flip = -1.0
+            t0, t1, t2 = not t0, not t1, not t2
+        s0, s1, s2 = s0 * flip, s1 * flip, s2 * flip
+        inv_area = 1.0 / (twice_area * flip)
+        fw = ti.cast(width, ti.f32)
+        fh = ti.cast(height, ti.f32)
+        xa = ti.cast(ti.min(ti.max(ti.ceil(ti.min(x0, x1, x2)), 0.0), fw), ti.i32)
+        xb = ti.cast(ti.min(ti.max(ti.floor(ti.max(x0, x1, x2)), -1.0), fw - 1.0), ti.i32)
+        ya = ti.cast(ti.min(ti.max(ti.ceil(ti.min(y0, y1, y2)), 0.0), fh), ti.i32)
+        yb = ti.cast(ti.min(ti.max(ti.floor(ti.max(y0, y1, y2)), -1.0), fh - 1.0), ti.i32)
+        for py in range(ya, yb + 1):
+            fy = ti.cast(py, ti.f32)
+            for px in range(xa, xb + 1):
+                fx = ti.cast(px, ti.f32)
+                e0 = s0 * (d0x * (fy - o0y) - d0y * (fx - o0x))
+                e1 = s1 * (d1x * (fy - o1y) - d1y * (fx - o1x))
+                e2 = s2 * (d2x * (fy - o2y) - d2y * (fx - o2x))
+                if (e0 > 0.0 or (e0 == 0.0 and t0)) and (e1 > 0.0 or (e1 == 0.0 and t1)) \
+                        and (e2 > 0.0 or (e2 == 0.0 and t2)):
+                    inv_z = (e0 * w0 + e1 * w1 + e2 * w2) * inv_area
+                    z = 1.0 / inv_z
+                    key = (ti.cast(ti.bit_cast(z, ti.i32), ti.i64) << 32) | ti.cast(tid, ti.i64)
+                    if key < keys[py, px]:
+                        ti.atomic_min(keys[py, px], key)
+
+
+@ti.func
+def _cut(xa: ti.f32, ya: ti.f32, za: ti.f32, xb: ti.f32, yb: ti.f32, zb: ti.f32, near: ti.f32):
+    """Point where the edge a-b crosses z = near, interpolated in homogeneous (x z, y z, z)."""
+    t = (near - za) / (zb - za)
+    hx = xa * za + t * (xb * zb - xa * za)
+    hy = ya * za + t * (yb * zb - ya * za)
+    return hx / near, hy / near
+
+
+@ti.kernel
+def _fill(keys: ti.types.ndarray(dtype=ti.i64, ndim=2)):
+    for i, j in keys:
+        keys[i, j] = _empty_key()
+
+
+@ti.kernel
+def _raster(xy: ti.types.ndarray(dtype=ti.f32, ndim=2), z: ti.types.ndarray(dtype=ti.f32, ndim=1),
+            tri: ti.types.ndarray(dtype=ti.i32, ndim=2), near: ti.f32,
+            keys: ti.types.ndarray(dtype=ti.i64, ndim=2)):
+    height, width = keys.shape[0], keys.shape[1]
+    for t in range(tri.shape[0]):
+        i0, i1, i2 = tri[t, 0], tri[t, 1], tri[t, 2]
+        behind = ti.cast(z[i0] < near, ti.i32) + ti.cast(z[i1] < near, ti.i32) \
+            + ti.cast(z[i2] < near, ti.i32)
+        if behind == 0:
+            _draw(xy[i0, 0], xy[i0, 1], 1.0 / z[i0], xy[i1, 0], xy[i1, 1], 1.0 / z[i1],
+                  xy[i2, 0], xy[i2, 1], 1.0 / z[i2], t, keys, height, width)
+        elif behind < 3:
+            # rotate (i0, i1, i2) -> (a, b, c), keeping the winding, so that a is
+            # the odd one out: the only vertex behind (behind == 1) or in front (2)
+            a, b, c = i0, i1, i2
+            odd1 = (z[i1] < near) == (behind == 1)
+            odd2 = (z[i2] < near) == (behind == 1)
+            if odd1:
+                a, b, c = i1, i2, i0
+            elif odd2:
+                a, b, c = i2, i0, i1
+            abx, aby = _cut(xy[a, 0], xy[a, 1], z[a], xy[b, 0], xy[b, 1], z[b], near)
+            acx, acy = _cut(xy[a, 0], xy[a, 1], z[a], xy[c, 0], xy[c, 1], z[c], near)
+            wn = 1.0 / near
+            if behind == 2:     # a in front: one triangle (a, ab, ac)
+                _draw(xy[a, 0], xy[a, 1], 1.0 / z[a], abx, aby, wn, acx, acy, wn,
+                      t, keys, height, width)
+            else:               # a behind: the quad (ab, b, c, ac) as two triangles
+                _draw(abx, aby, wn, xy[b, 0], xy[b, 1], 1.0 / z[b], xy[c, 0], xy[c, 1],
+                      1.0 / z[c], t, keys, height, width)
+                _draw(abx, aby, wn, xy[c, 0], xy[c, 1], 1.0 / z[c], acx, acy, wn,
+                      t, keys, height, width)
+
+
+@ti.kernel
+def _resolve(keys: ti.types.ndarray(dtype=ti.i64, ndim=2), y0: ti.i32, y1: ti.i32, x0: ti.i32,
+             x1: ti.i32, depth: ti.types.ndarray(dtype=ti.f32, ndim=2),
+             tid: ti.types.ndarray(dtype=ti.i32, ndim=2)):
+    """Decode rows [y0, y1), columns [x0, x1) of the keys and clear them for the next call."""
+    for k in range((y1 - y0) * (x1 - x0)):
+        i, j = y0 + k // (x1 - x0), x0 + k % (x1 - x0)
+        key = keys[i, j]
+        depth[i, j] = ti.bit_cast(ti.cast(key >> 32, ti.i32), ti.f32)
+        tid[i, j] = ti.cast(key & ((ti.i64(1) << 32) - 1), ti.i32)
+        keys[i, j] = _empty_key()
+
+
+_keys: dict[tuple[int, int], object] = {}
+
+
+def _key_buffer(shape: tuple[int, int]):
+    """The (H, W) key buffer for ``shape``, allocated and cleared once, reused after."""
+    if shape not in _keys:
+        runtime.ensure()
+        buf = ti.ndarray(dtype=ti.i64, shape=shape)
+        _fill(buf)
+        _keys[shape] = buf
+    return _keys[shape]
+
+
+# --------------------------------------------------------------------------- checks
+
+
+def _points(xy, name="xy") -> np.ndarray:
+    xy = np.asarray(xy)
+    if xy.ndim != 2 or xy.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (N, 2), got {xy.shape}")
+    if not np.issubdtype(xy.dtype, np.number) or np.iscomplexobj(xy):
+        raise ValueError(f"{name} must be real numbers, got dtype {xy.dtype}")
+    if not np.isfinite(xy).all():
+        raise ValueError(f"{name} contains NaN or infinite coordinates")
+    return xy
+
+
+def _depths(depth, n: int) -> np.ndarray:
+    depth = np.asarray(depth)
+    if depth.shape != (n,):
+        raise ValueError(f"depth must have shape ({n},) to match xy, got {depth.shape}")
+    if not np.issubdtype(depth.dtype, np.number) or np.iscomplexobj(depth):
+        raise ValueError(f"depth must be real numbers, got dtype {depth.dtype}")
+    if not np.isfinite(depth).all():
+        raise ValueError("depth contains NaN or infinite values")
+    return depth
+
+
+def _triangles(triangles, n: int) -> np.ndarray:
+    triangles = np.asarray(triangles)
+    if triangles.ndim != 2 or triangles.shape[1] != 3:
+        raise ValueError(f"triangles must have shape (T, 3), got {triangles.shape}")
+    if triangles.size and not np.issubdtype(triangles.dtype, np.integer):
+        raise ValueError(f"triangles must be integer vertex indices, got dtype {triangles.dtype}")
+    if triangles.size and (triangles.min() < 0 or triangles.max() >= n):
+        raise ValueError(f"triangles index vertices outside [0, {n})")
+    return triangles
+
+
+# --------------------------------------------------------------------------- API
+
+
+def rasterize(xy, depth, triangles, shape, *, near: float = 1e-3) -> Raster:
+    """Rasterise triangles into a z-buffer and a triangle-id buffer.
+
+    Parameters
+    ----------
+    xy : float (N, 2)
+        Projected vertices in pixels: ``x`` = column, ``y`` = row, pixel centres at
+        integer coordinates. For a vertex behind the near plane this must still be
+        its pinhole projection ``(K X)[:2] / z`` (finite, i.e. ``z != 0``): near-plane
+        clipping multiplies it back by ``z``.
+    depth : float (N,)
+        Camera-frame ``z`` of each vertex (positive in front of the camera).
+    triangles : int (T, 3)
+        Vertex indices. Both windings are drawn (no back-face culling: the
+        silhouette is what matters).
+    shape : (H, W)
+        Image size.
+    near : float
+        Near plane ``z = near > 0``.
+
+    Returns
+    -------
+    Raster
+        ``depth`` (float32, ``+inf`` where empty) and ``triangle_id`` (int32, ``-1``
+        where empty).
+
+    Raises
+    ------
+    ValueError
+        On wrong shapes or dtypes, NaN or infinite input, indices out of range,
+        or a non-positive ``near``.
+
+    Notes
+    -----
+    One Taichi thread per triangle scans the triangle's bounding box, clamped to
+    the image, and keeps the nearest surface per pixel with ``atomic_min`` on a
+    64-bit key (depth bits, triangle id), so the id always belongs to the winning
+    depth and equal depths resolve to the smaller id, independent of scheduling.
+
+    Coverage is decided at pixel centres with the top-left fill rule: a centre on
+    an edge belongs to the triangle whose edge is a *top* edge (horizontal, the
+    inside below it, i.e. at larger ``y``) or a *left* edge. An axis-aligned
+    rectangle with corners at ``(x0, y0)``, ``(x1, y1)`` therefore covers exactly
+    the pixels ``x0 <= x < x1``, ``y0 <= y < y1``, and triangles sharing an edge
+    cover each pixel on it once: edge functions are evaluated in a canonical
+    vertex order, so neighbours get exactly opposite values.
+
+    Depth is perspective-correct: ``1/z`` is interpolated linearly in screen space
+    (it is affine there for a planar triangle) and inverted per pixel.
+
+    Triangles with vertices behind the near plane are clipped against it in the
+    homogeneous coordinates ``(x z, y z, z)`` (linear in camera space for a pinhole
+    camera), giving one or two triangles in front; a triangle wholly behind it is
+    dropped. Nothing is ever smeared across the image.
+
+    The key buffer is allocated once per ``shape`` and reused: the decoding pass,
+    run over the bounding box of the vertices only, clears it again. Calls
+    are therefore not thread-safe.
+    """
+    if not near > 0 or not np.isfinite(near):
+        raise ValueError(f"near must be a positive finite number, got {near}")
+    height, width = (int(s) for s in shape)
+    if height <= 0 or width <= 0:
+        raise ValueError(f"shape must be a positive (H, W), got {tuple(shape)}")
+    xy = _points(xy)
+    depth = _depths(depth, len(xy))
+    triangles = _triangles(triangles, len(xy))
+    keys = _key_buffer((height, width))
+    out_depth = np.full((height, width), np.inf, np.float32)
+    out_id = np.full((height, width), -1, np.int32)
+    if len(triangles):
+        _raster(np.ascontiguousarray(xy, np.float32), np.ascontiguousarray(depth, np.float32),
+                np.ascontiguousarray(triangles, np.int32), float(near), keys)
+        # only the box around the vertices can hold keys, unless near-plane
+        # clipping may have made new vertices: then decode everything
+        if depth.min() >= near:
+            x0, x1 = np.floor(xy[:, 0].min()), np.ceil(xy[:, 0].max()) + 1
+            y0, y1 = np.floor(xy[:, 1].min()), np.ceil(xy[:, 1].max()) + 1
+        else:
+            x0, y0, x1, y1 = 0, 0, width, height
+        y0, y1 = int(np.clip(y0, 0, height)), int(np.clip(y1, 0, height))
+        x0, x1 = int(np.clip(x0, 0, width)), int(np.clip(x1, 0, width))
+        if y1 > y0 and x1 > x0:
+            _resolve(keys, y0, y1, x0, x1, out_depth, out_id)
+    return Raster(out_depth, out_id)
+
+
+def visible_nodes(raster: Raster, xy, depth, *, tol: float = 1e-2) -> np.ndarray:
+    """Mesh nodes not hidden by a nearer surface in the z-buffer.
+
+    Parameters
+    ----------
+    raster : Raster
+        The buffers from :func:`rasterize` of the same mesh.
+    xy : float (N, 2)
+        Projected nodes (pixels), as given to :func:`rasterize`.
+    depth : float (N,)
+        Camera-frame ``z`` of the nodes.
+    tol : float
+        Relative depth tolerance.
+
+    Returns
+    -------
+    bool (N,)
+
+    Notes
+    -----
+    A node sits between four pixel centres (``floor``/``ceil`` of ``x`` and ``y``).
+    It is visible when it is in front of the camera (``z > 0``) and
+    ``z <= (1 + tol) * max(zbuffer)`` over those four centres, with empty pixels
+    and pixels outside the image counting as ``+inf``. Taking the farthest of the
+    four makes the rule robust where it matters: a node on the silhouette
+    contour always has an empty (or a farther) neighbour, so it is visible, while
+    a node behind another part has all four centres covered by the nearer part.
+    The tolerance absorbs the node's own surface being sampled up to a pixel
+    away (1 % of the depth by default: 3 cm at 3 m). Nodes outside the image
+    are visible when in front of the camera (nothing is known to hide them).
+    """
+    xy = _points(xy)
+    depth = _depths(depth, len(xy))
+    if not tol >= 0:
+        raise ValueError(f"tol must be non-negative, got {tol}")
+    height, width = raster.depth.shape
+    xs = np.stack([np.floor(xy[:, 0]), np.ceil(xy[:, 0])], 1)[:, :, None]   # (N, 2, 1)
+    ys = np.stack([np.floor(xy[:, 1]), np.ceil(xy[:, 1])], 1)[:, None, :]   # (N, 1, 2)
+    inside = (xs >= 0) & (xs < width) & (ys >= 0) & (ys < height)
+    zb = raster.depth[np.clip(ys, 0, height - 1).astype(np.intp),
+                      np.clip(xs, 0, width - 1).astype(np.intp)]
+    farthest = np.where(inside, zb, np.inf).reshape(len(xy), 4).max(1)
+    return (depth > 0) & (depth <= (1.0 + tol) * farthest)
+
+
+def visible_triangles(node_visible, triangles) -> np.ndarray:
+    """The paper's visible triangles ``V_t`` (Sec. 4.1): all three vertices visible.
+
+    Parameters
+    ----------
+    node_visible : bool (N,)
+    triangles : int (T, 3)
+
+    Returns
+    -------
+    bool (T,)
+    """
+    node_visible = np.asarray(node_visible)
+    if node_visible.ndim != 1 or node_visible.dtype != bool:
+        raise ValueError(f"node_visible must be a bool (N,) array, got {node_visible.dtype} "
+                         f"{node_visible.shape}")
+    triangles = _triangles(triangles, len(node_visible))
+    return node_visible[triangles].all(axis=1)
+
+
+def triangle_pixel_area(raster: Raster, n_triangles: int) -> np.ndarray:
+    """Pixel-exact visible area of each triangle: the pixels whose z-buffer it owns.
+
+    Parameters
+    ----------
+    raster : Raster
+    n_triangles : int
+        Number of triangles ``T`` that were rasterised.
+
+    Returns
+    -------
+    int64 (T,)
+        Summed, it equals ``raster.mask.sum()``.
+    """
+    n_triangles = int(n_triangles)
+    ids = raster.triangle_id
+    owned = ids[ids >= 0]
+    if owned.size and owned.max() >= n_triangles:
+        raise ValueError(f"raster holds triangle id {owned.max()} >= n_triangles={n_triangles}")
+    return np.bincount(owned, minlength=n_triangles).astype(np.int64)
+
+
+def signed_area(xy, triangles) -> np.ndarray:
+    """Signed area of each projected triangle (the summand of eq. 2, halved).
+
+    Parameters
+    ----------
+    xy : float (N, 2)
+        Projected vertices, ``x`` = column, ``y`` = row.
+    triangles : int (T, 3)
+
+    Returns
+    -------
+    float64 (T,)
+        ``0.5 * sum_i x_i (y_{i+1} - y_{i+2})``.
+
+    Notes
+    -----
+    Eq. 2 as printed omits the ½ of the shoelace formula; we keep it so the area is
+    in pixels and can be compared with the target silhouette's pixel count
+    ``S_g`` (eq. 3). The sign is the paper's: positive when the vertices run
+    counter-clockwise *in the (x, y) axes* taken as drawn in a maths plot. With
+    ``y`` pointing down the image, as here, that is **clockwise as seen on the
+    displayed image**.
+
+    The model area can be measured two ways. Eq. 2 summed over the visible
+    triangles (:func:`visible_triangles`) is smooth in the vertices, which the
+    derivatives eqs. 4–8 need, but it counts overlapping visible triangles twice
+    (both sides of a thin part seen edge-on, self-overlap at folds) and drops
+    partly hidden triangles entirely. ``raster.mask.sum()`` (or
+    :func:`triangle_pixel_area`) counts each covered pixel once and handles partial
+    occlusion exactly, but is piecewise constant in the pose: it has no useful
+    derivative.
+    """
+    xy = _points(xy)
+    triangles = _triangles(triangles, len(xy))
+    p = xy[triangles].astype(np.float64)                        # (T, 3, 2)
+    x, y = p[..., 0], p[..., 1]
+    return 0.5 * (x * (np.roll(y, -1, 1) - np.roll(y, -2, 1))).sum(1)
