@@ -58,7 +58,7 @@ import sys
 from dataclasses import dataclass
 from importlib import metadata as _importlib_metadata
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -149,7 +149,8 @@ CHANNELS: dict[str, ChannelSpec] = {c.topic: c for c in (
     ChannelSpec("/ground_truth", "silpose.GroundTruth", "json"),
     ChannelSpec("/fit", "silpose.Fit", "json"),
 )}
-IMAGE_TOPICS = ("/camera/image", "/silhouette", "/overlay")
+#: The image channels, by the name of the record field they hold.
+IMAGE_TOPICS = {"image": "/camera/image", "silhouette": "/silhouette", "overlay": "/overlay"}
 
 
 # ----------------------------------------------------------------------------- records
@@ -351,10 +352,10 @@ class RunLog:
         t = int(round(rec.time_s * 1e9))
         seq = rec.index
         if self.images and self.frames_written % self.image_every == 0:
-            for topic, img, fmt in (("/camera/image", rec.image, "jpeg"),
-                                    ("/silhouette", rec.silhouette, "png"),
-                                    ("/overlay", rec.overlay, "jpeg")):
-                if img is not None:
+            for name, topic in IMAGE_TOPICS.items():
+                img = getattr(rec, name)
+                if img is not None:  # the mask losslessly, the pictures as JPEG
+                    fmt = "png" if name == "silhouette" else "jpeg"
                     self._write(topic, t, seq, self._image(t, img, fmt))
         if rec.parts:
             self._write("/model/scene", t, seq, self._scene(t, rec.parts))
@@ -546,7 +547,7 @@ def _decode_image(data: bytes, mask: bool = False) -> np.ndarray:
     return img > 127 if mask else img
 
 
-def read_log(path: str | os.PathLike, *, images: bool = False) -> Iterator[LogFrame]:
+def read_log(path: str | os.PathLike, *, images: bool | Iterable[str] = False) -> Iterator[LogFrame]:
     """Yield the frames of a run log in order, as :class:`LogFrame` records.
 
     Parameters
@@ -555,7 +556,8 @@ def read_log(path: str | os.PathLike, *, images: bool = False) -> Iterator[LogFr
         A ``.mcap`` file written by :class:`RunLog`, complete or truncated.
     images
         Also decode ``/camera/image``, ``/silhouette`` (bool mask) and
-        ``/overlay`` where the frame has them.
+        ``/overlay`` where the frame has them (``True``), or only those named
+        (e.g. ``["overlay"]``), into the fields of the same names.
 
     Notes
     -----
@@ -563,7 +565,12 @@ def read_log(path: str | os.PathLike, *, images: bool = False) -> Iterator[LogFr
     read, so a truncated file yields every frame it holds completely.
     """
     reader = LogReader(path)
-    topics = ["/fit", "/ground_truth", *(IMAGE_TOPICS if images else ())]
+    wanted = set(IMAGE_TOPICS) if images is True else set(images or ())
+    if wanted - set(IMAGE_TOPICS):
+        raise ValueError(f"unknown images {sorted(wanted - set(IMAGE_TOPICS))}; "
+                         f"choose from {', '.join(IMAGE_TOPICS)}")
+    fields = {IMAGE_TOPICS[name]: name for name in wanted}
+    topics = ["/fit", "/ground_truth", *fields]
     pending: dict[str, Any] = {}
     seq = None
     for msg in reader.messages(topics):
@@ -576,7 +583,7 @@ def read_log(path: str | os.PathLike, *, images: bool = False) -> Iterator[LogFr
             pending["ground_truth"] = reader.decode(msg)
         else:
             img = reader.decode(msg)
-            pending[msg.topic.rsplit("/", 1)[1]] = _decode_image(img.data, msg.topic == "/silhouette")
+            pending[fields[msg.topic]] = _decode_image(img.data, msg.topic == "/silhouette")
 
 
 def _mean(values: list) -> float | None:

@@ -101,6 +101,8 @@ class VideoSource:
     def _open(self):
         import cv2
 
+        # FFmpeg's own warnings ("moov atom not found") would clutter our one-line errors
+        os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
         cap = cv2.VideoCapture(str(self.path))
         if not cap.isOpened():
             raise UserError(f"cannot open video {self.path} (corrupt or unsupported format)")
