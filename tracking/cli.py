@@ -94,6 +94,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_bench)
 
     # further commands register below (smooth, track, log)
+    from silpose.tracking import logcli
+
+    logcli.register(sub)
     return parser
 
 

@@ -562,14 +562,19 @@ def read_log(path: str | os.PathLike, *, images: bool | Iterable[str] = False) -
     Notes
     -----
     A frame is yielded when its ``/fit`` message (the last of each frame) is
-    read, so a truncated file yields every frame it holds completely.
+    read, so a truncated file yields every frame it holds completely. The path
+    and ``images`` are checked on the call, before the first frame is asked for.
     """
     reader = LogReader(path)
     wanted = set(IMAGE_TOPICS) if images is True else set(images or ())
     if wanted - set(IMAGE_TOPICS):
         raise ValueError(f"unknown images {sorted(wanted - set(IMAGE_TOPICS))}; "
                          f"choose from {', '.join(IMAGE_TOPICS)}")
-    fields = {IMAGE_TOPICS[name]: name for name in wanted}
+    return _frames(reader, {IMAGE_TOPICS[name]: name for name in wanted})
+
+
+def _frames(reader: LogReader, fields: dict[str, str]) -> Iterator[LogFrame]:
+    """Assemble frames from the messages; ``fields`` maps image topics to field names."""
     topics = ["/fit", "/ground_truth", *fields]
     pending: dict[str, Any] = {}
     seq = None

@@ -16,6 +16,7 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 from silpose.tracking import log_summary, read_log
+from silpose.tracking.cli import main
 from silpose.tracking.log import FrameRecord, Joint, Part, RunLog
 
 PARAM_NAMES = ["root_tx", "root_ty", "root_tz", "knee_l"]
@@ -269,7 +270,7 @@ def run_child(mode: str, path, until: str, sig: int) -> list[str]:
     return lines + out.split("\n")
 
 
-def test_sigkill_leaves_every_flushed_frame_readable(tmp_path):
+def test_sigkill_leaves_every_flushed_frame_readable(tmp_path, capsys):
     path = tmp_path / "killed.mcap"
     run_child("kill", path, "waiting", signal.SIGKILL)
     with pytest.raises(Exception):  # the plain reader needs the footer
@@ -279,6 +280,9 @@ def test_sigkill_leaves_every_flushed_frame_readable(tmp_path):
     assert s["truncated"] and s["frames"] == 6  # the 7th frame was never flushed
     assert [f.index for f in read_log(path)] == list(range(6))
     assert s["config"]["mode"] == "kill"
+    assert main(["log", "info", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "truncated" in out and "recovered 6 complete frames" in out
 
 
 def test_sigint_closes_the_file_cleanly(tmp_path):
@@ -291,3 +295,66 @@ def test_sigint_closes_the_file_cleanly(tmp_path):
     assert not s["truncated"] and s["frames"] == written >= 4
     with open(path, "rb") as fh:
         assert make_reader(fh).get_summary().statistics.channel_message_counts
+
+
+# ----------------------------------------------------------------------------- CLI
+def test_cli_info_frames_export_plot_render(written, tmp_path, capsys):
+    path, records = written
+    assert main(["log", "info", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "6 frames" in out and "truncated" not in out
+    assert "foxglove.SceneUpdate" in out and "mean IoU 0.825" in out and "failures 1 of 6" in out
+
+    assert main(["log", "frames", str(path)]) == 0
+    rows = capsys.readouterr().out.strip().splitlines()[1:]
+    assert [int(r.split()[0]) for r in rows] == [r.index for r in records]
+    assert rows[2].split()[2] == "failed"
+
+    csv_path, json_path = tmp_path / "poses.csv", tmp_path / "poses.json"
+    assert main(["log", "export", str(path), "-o", str(csv_path)]) == 0
+    assert main(["log", "export", str(path), "--format", "json", "-o", str(json_path)]) == 0
+    import csv
+    table = list(csv.DictReader(open(csv_path)))
+    exported = json.loads(json_path.read_text())
+    assert len(table) == len(exported) == 6
+    for row, obj, rec in zip(table, exported, records):
+        for name, value in zip(rec.fit["param_names"], rec.fit["params"]):
+            assert float(row[name]) == pytest.approx(value) and obj[name] == value
+        assert obj["true.knee_l"] == rec.ground_truth["params"][3]
+        assert obj["term.area"] == rec.fit["terms"]["area"] and row["status"] == rec.fit["status"]
+
+    png = tmp_path / "metrics.png"
+    assert main(["log", "plot", str(path), "-o", str(png)]) == 0
+    assert cv2.imread(str(png)) is not None
+
+    mp4 = tmp_path / "overlay.mp4"
+    assert main(["log", "render", str(path), "-o", str(mp4)]) == 0
+    cap = cv2.VideoCapture(str(mp4))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 6
+    ok, frame = cap.read()
+    assert ok and frame.shape == records[0].overlay.shape
+
+
+def test_cli_render_without_overlays_is_a_user_error(tmp_path, rng, capsys):
+    path = tmp_path / "noimages.mcap"
+    with RunLog(path, metadata={}, images=False) as log:
+        log.write_frame(make_record(0, rng))
+    assert main(["log", "render", str(path), "-o", str(tmp_path / "o.mp4")]) == 2
+    assert "no /overlay images" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("content", [b"not an mcap file at all\n", b"\x89MCAP0\r\n" + b"\xff" * 40])
+def test_cli_on_a_corrupt_log_exits_2_with_one_line(tmp_path, content):
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(content)
+    proc = subprocess.run([sys.executable, "-m", "silpose.tracking.cli", "log", "frames", str(bad)],
+                          capture_output=True, text=True, timeout=60)
+    if content.startswith(b"\x89MCAP"):  # the magic, then garbage: no frames, said truncated
+        assert proc.returncode == 0 and proc.stdout.strip().splitlines()[1:] == []
+        info = subprocess.run([sys.executable, "-m", "silpose.tracking.cli", "log", "info", str(bad)],
+                              capture_output=True, text=True, timeout=60)
+        assert info.returncode == 0 and "truncated" in info.stdout
+    else:
+        assert proc.returncode == 2 and proc.stdout == ""
+        assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+        assert proc.stderr.startswith("silpose: error: ") and "not an MCAP file" in proc.stderr

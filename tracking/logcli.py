@@ -1,0 +1,219 @@
+"""``silpose log info|frames|export|render|plot RUN.mcap``: look inside a run log.
+
+Every command reads the log with :mod:`silpose.tracking.log`, so each works on
+a truncated log too (``info`` says so and how many frames it recovered).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from typing import Iterable
+
+from .cli import UserError
+
+__all__ = ["register"]
+
+
+def _num(value, fmt: str) -> str:
+    return "-" if value is None else format(value, fmt)
+
+
+# ----------------------------------------------------------------------------- info
+def cmd_info(args) -> int:
+    from .log import log_summary
+
+    s = log_summary(args.run)
+    if args.json:
+        print(json.dumps(s, indent=2))
+        return 0
+    span = s["time_span_s"]
+    when = f" (index {s['first_index']}..{s['last_index']}), {span[0]:.3f}-{span[1]:.3f} s" if span else ""
+    print(f"{s['path']}: {s['frames']} frames{when}")
+    if s["truncated"]:
+        print(f"truncated: {s['problem']}; recovered {s['frames']} complete frames")
+    print("channels:")
+    for c in s["channels"]:
+        print(f"  {c['topic']:<20} {c['schema']:<26} {c['messages']:>6}")
+    st = s["stats"]
+    statuses = ", ".join(f"{k} {v}" for k, v in st["status_counts"].items()) or "-"
+    print("stats:")
+    print(f"  mean IoU {_num(st['mean_iou'], '.3f')}, mean energy {_num(st['mean_energy'], '.4g')}, "
+          f"mean iterations {_num(st['mean_iterations'], '.1f')}")
+    print(f"  {_num(st['mean_ms'], '.1f')} ms/frame ({_num(st['processing_fps'], '.1f')} fps), "
+          f"failures {st['failures']} of {s['frames']} (status: {statuses})")
+    if st["mean_timings_ms"]:
+        print("  mean ms by stage: " + ", ".join(
+            f"{k} {_num(v, '.1f')}" for k, v in st["mean_timings_ms"].items()))
+    print("config:")
+    for k, v in (s["config"] or {}).items():
+        print(f"  {k}: {v if isinstance(v, str) else json.dumps(v)}")
+    return 0
+
+
+# ----------------------------------------------------------------------------- frames
+def cmd_frames(args) -> int:
+    from .log import read_log
+
+    frames = read_log(args.run)  # checks the file before the header goes out
+    print(f"{'index':>6} {'time_s':>9} {'status':<14} {'iou':>6} {'energy':>11} {'iters':>5} {'ms':>8}")
+    for f in frames:
+        fit = f.fit
+        ms = sum(fit["timings_ms"].values()) if fit.get("timings_ms") else None
+        print(f"{f.index:>6} {f.time_s:>9.3f} {str(fit.get('status', '-')):<14} "
+              f"{_num(fit.get('iou'), '.3f'):>6} {_num(fit.get('energy'), '.5g'):>11} "
+              f"{_num(fit.get('iterations'), 'd'):>5} {_num(ms, '.1f'):>8}")
+    return 0
+
+
+# ----------------------------------------------------------------------------- export
+def export_rows(run: str) -> list[dict]:
+    """One flat row per frame: metrics, ``term.*``, ``ms.*``, the parameters by name,
+    and ``true.*`` where the frame has a ground truth with ``param_names``/``params``."""
+    from .log import read_log
+
+    rows = []
+    for f in read_log(run):
+        fit = f.fit
+        row = {"index": f.index, "time_s": f.time_s,
+               **{k: fit.get(k) for k in ("status", "iou", "energy", "iterations", "lambda")},
+               **{f"term.{k}": v for k, v in (fit.get("terms") or {}).items()},
+               **{f"ms.{k}": v for k, v in (fit.get("timings_ms") or {}).items()},
+               **dict(zip(fit["param_names"], fit["params"]))}
+        gt = f.ground_truth or {}
+        row.update({f"true.{k}": v for k, v in zip(gt.get("param_names", ()), gt.get("params", ()))})
+        rows.append(row)
+    return rows
+
+
+def cmd_export(args) -> int:
+    rows = export_rows(args.run)
+    out = open(args.output, "w", newline="") if args.output else sys.stdout
+    try:
+        if args.format == "json":
+            json.dump(rows, out, indent=1)
+            out.write("\n")
+        else:
+            columns = list(dict.fromkeys(k for row in rows for k in row))
+            writer = csv.DictWriter(out, fieldnames=columns, restval="")
+            writer.writeheader()
+            writer.writerows(rows)
+    finally:
+        if out is not sys.stdout:
+            out.close()
+    if args.output:
+        print(f"wrote {len(rows)} frames to {args.output}", file=sys.stderr)
+    return 0
+
+
+# ----------------------------------------------------------------------------- render
+def cmd_render(args) -> int:
+    import cv2
+    from tqdm import tqdm
+
+    from .log import log_summary, read_log
+
+    s = log_summary(args.run)
+    counts = {c["topic"]: c["messages"] for c in s["channels"]}
+    n = counts.get("/overlay", 0)
+    if not n:
+        raise UserError(f"{args.run} has no /overlay images (written with images off?)")
+    span = s["time_span_s"][1] - s["time_span_s"][0]
+    fps = args.fps or ((n - 1) / span if n > 1 and span > 0 else 25.0)  # plays in real time
+    writer, size, written = None, None, 0
+    try:
+        for f in tqdm(read_log(args.run, images=["overlay"]), total=s["frames"], desc="render",
+                      unit="frame", disable=None):
+            if f.overlay is None:
+                continue
+            if writer is None:
+                size = (f.overlay.shape[1], f.overlay.shape[0])
+                writer = cv2.VideoWriter(args.output, cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
+                if not writer.isOpened():
+                    raise UserError(f"cannot write video {args.output!r}")
+            if (f.overlay.shape[1], f.overlay.shape[0]) != size:
+                raise UserError(f"frame {f.index}: overlay is {f.overlay.shape[1]}x{f.overlay.shape[0]}, "
+                                f"the first is {size[0]}x{size[1]}")
+            writer.write(f.overlay)
+            written += 1
+    finally:
+        if writer is not None:
+            writer.release()
+    print(f"wrote {args.output} ({written} frames, {size[0]}x{size[1]}, {fps:.2f} fps)")
+    return 0
+
+
+# ----------------------------------------------------------------------------- plot
+def cmd_plot(args) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .log import read_log
+
+    fits = [(f.time_s, f.fit) for f in read_log(args.run)]
+    if not fits:
+        raise UserError(f"{args.run} has no frames to plot")
+    t = [time for time, _ in fits]
+
+    def series(key: str, sub: str | None = None) -> list:
+        return [((fit.get(key) or {}).get(sub) if sub else fit.get(key)) for _, fit in fits]
+
+    def names(key: str) -> Iterable[str]:
+        return dict.fromkeys(k for _, fit in fits for k in (fit.get(key) or {}))
+
+    fig, (ax_iou, ax_e, ax_ms) = plt.subplots(3, 1, sharex=True, figsize=(9, 8))
+    ax_iou.plot(t, [float("nan") if v is None else v for v in series("iou")], ".-")
+    ax_iou.set_ylabel("IoU")
+    ax_e.plot(t, series("energy"), ".-", label="total", color="k")
+    for term in names("terms"):
+        ax_e.plot(t, series("terms", term), ".-", label=term)
+    ax_e.set_ylabel("energy")
+    ax_e.legend(loc="best", fontsize="small")
+    for stage in names("timings_ms"):
+        ax_ms.plot(t, series("timings_ms", stage), ".-", label=stage)
+    ax_ms.set_ylabel("ms")
+    ax_ms.set_xlabel("time in the video (s)")
+    if ax_ms.lines:
+        ax_ms.legend(loc="best", fontsize="small")
+    for ax in (ax_iou, ax_e, ax_ms):
+        ax.grid(alpha=0.3)
+    fig.suptitle(args.run)
+    fig.tight_layout()
+    try:
+        fig.savefig(args.output, dpi=100)
+    except OSError as exc:
+        raise UserError(f"cannot write {args.output!r}: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)
+    print(f"wrote {args.output}")
+    return 0
+
+
+# ----------------------------------------------------------------------------- parser
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``log`` and its subcommands to the ``silpose`` parser's subparsers."""
+    p = sub.add_parser("log", help="inspect a run log (RUN.mcap)",
+                       description="Inspect an MCAP run log; works on truncated logs too.")
+    cmds = p.add_subparsers(dest="log_command", metavar="SUBCOMMAND", required=True)
+
+    def add(name: str, func, help: str) -> argparse.ArgumentParser:
+        q = cmds.add_parser(name, help=help, description=help)
+        q.add_argument("run", metavar="RUN.mcap", help="run log")
+        q.set_defaults(func=func)
+        return q
+
+    q = add("info", cmd_info, "frames, time span, channels, statistics and configuration")
+    q.add_argument("--json", action="store_true", help="print the summary as JSON")
+    add("frames", cmd_frames, "one row per frame: index, time, status, IoU, energy, iterations, ms")
+    q = add("export", cmd_export, "poses (one column per parameter) and metrics as CSV or JSON")
+    q.add_argument("--format", choices=("csv", "json"), default="csv")
+    q.add_argument("-o", "--output", metavar="FILE", help="output file; default standard output")
+    q = add("render", cmd_render, "an overlay video (mp4) from the /overlay images")
+    q.add_argument("-o", "--output", default="overlay.mp4", metavar="FILE.mp4")
+    q.add_argument("--fps", type=float, help="frame rate; default from the frame times")
+    q = add("plot", cmd_plot, "IoU, energies and timings over time, as an image")
+    q.add_argument("-o", "--output", default="metrics.png", metavar="FILE.png")
