@@ -1,11 +1,11 @@
 """Taichi primitives: numpy in, numpy out. Imports nothing else of silpose."""
 
 from . import runtime
-from .fmm import March, border, distance_transform, inward_distance, march
+from .fmm import March, distance_transform, inward_distance, march
 from .accumulate import accumulate, gauss_newton
 from .raster import (Raster, rasterize, signed_area, triangle_pixel_area, visible_nodes,
                      visible_triangles)
 
-__all__ = ["runtime", "March", "border", "distance_transform", "inward_distance", "march",
+__all__ = ["runtime", "March", "distance_transform", "inward_distance", "march",
            "Raster", "rasterize", "signed_area", "triangle_pixel_area", "visible_nodes",
            "visible_triangles", "accumulate", "gauss_newton"]
