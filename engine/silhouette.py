@@ -327,3 +327,6 @@ def _check_roi(roi) -> tuple[int, int, int, int]:
     if w <= 0 or h <= 0:
         raise ValueError(f"roi width and height must be positive, got {roi!r}")
     return max(x, 0), max(y, 0), w + min(x, 0), h + min(y, 0)
+
+
+from .skeleton import smooth_silhouette  # noqa: E402,F401  (public name: silpose.engine.silhouette.smooth_silhouette)
