@@ -171,8 +171,7 @@ def minimize(evaluate: Callable[[np.ndarray], Evaluation], x0, lower, upper, *,
         trial = _checked(evaluate(trial_x.copy()), x.size)
         ratio = (ev.energy - trial.energy) / predicted if _finite(trial) else -np.inf
         accepted = ratio > _ACCEPT
-        decrease = ev.energy - trial.energy if accepted else 0.0
-        well_predicted_small = accepted and ratio > 0.25 and decrease <= ftol * abs(ev.energy)
+        small = accepted and ratio > 0.25 and ev.energy - trial.energy <= ftol * abs(ev.energy)
         record = {"iteration": len(history) + 1, "lam": lam,
                   "trial_energy": float(trial.energy),
                   "step_norm": float(np.linalg.norm(trial_x - x)), "accepted": bool(accepted),
@@ -188,7 +187,7 @@ def minimize(evaluate: Callable[[np.ndarray], Evaluation], x0, lower, upper, *,
         if callback is not None and callback(x.copy(), record):
             status = "callback"
             break
-        if well_predicted_small:
+        if small:
             status = "ftol"
             break
         if lam > lam_max:
