@@ -6,18 +6,17 @@ Writing
 (``CHANNELS`` holds the table), each message stamped with the frame's time in
 the video (log time, ns) and its frame index (the MCAP ``sequence`` field):
 
-==================== ============================ =====================================
-topic                schema                       content
-==================== ============================ =====================================
-``/config``          ``silpose.Config`` (JSON)    the run's metadata, once, at time 0
-``/camera/image``    ``foxglove.CompressedImage`` the input frame, JPEG
-``/silhouette``      ``foxglove.CompressedImage`` the extracted mask, PNG
-``/overlay``         ``foxglove.CompressedImage`` the model drawn on the frame, JPEG
-``/model/scene``     ``foxglove.SceneUpdate``     one entity, an ellipsoid per body part
-``/model/transforms`` ``foxglove.FrameTransforms`` one transform per joint, parent-relative
-``/ground_truth``    ``silpose.GroundTruth`` (JSON) the true pose (built-in demo only)
-``/fit``             ``silpose.Fit`` (JSON)       the fit: params, energies, status, timings
-==================== ============================ =====================================
+* ``/config`` (``silpose.Config``, JSON): the run's metadata, once, at time 0;
+* ``/camera/image`` (``foxglove.CompressedImage``): the input frame, JPEG;
+* ``/silhouette`` (``foxglove.CompressedImage``): the extracted mask, PNG;
+* ``/overlay`` (``foxglove.CompressedImage``): the model drawn on the frame, JPEG;
+* ``/model/scene`` (``foxglove.SceneUpdate``): one entity, an ellipsoid per body part;
+* ``/model/transforms`` (``foxglove.FrameTransforms``): one transform per joint,
+  relative to its parent (the root's to ``world``);
+* ``/ground_truth`` (``silpose.GroundTruth``, JSON): the true pose (built-in demo);
+* ``/fit`` (``silpose.Fit``, JSON, :data:`FIT_SCHEMA`): params, energies, status, timings.
+
+Images use frame_id ``camera``, the scene ``world``.
 
 ``/fit`` is the last message of every frame, so a frame counts as present in a
 file exactly when its ``/fit`` message is. The same metadata is also written as
@@ -227,8 +226,13 @@ def _check_record(rec: FrameRecord) -> None:
                              f"got {img.dtype} {img.shape}")
     if rec.silhouette is not None and (rec.silhouette.dtype != bool or rec.silhouette.ndim != 2):
         raise ValueError(f"frame {rec.index}: silhouette must be a bool (H, W) mask")
+    for p in rec.parts:
+        if np.shape(p.pose) != (4, 4) or np.shape(p.semi_axes) != (3,) or len(p.color) != 4:
+            raise ValueError(f"frame {rec.index}: part {p.name!r} needs a 4x4 pose, 3 semi-axes, RGBA")
     names = {j.name for j in rec.joints}
     for j in rec.joints:
+        if np.shape(j.pose) != (4, 4):
+            raise ValueError(f"frame {rec.index}: joint {j.name!r} needs a 4x4 pose")
         if j.parent is not None and j.parent not in names:
             raise ValueError(f"frame {rec.index}: joint {j.name!r} has unknown parent {j.parent!r}")
 
@@ -350,20 +354,22 @@ class RunLog:
             raise ValueError("write_frame on a closed RunLog")
         _check_record(rec)
         t = int(round(rec.time_s * 1e9))
-        seq = rec.index
+        messages = []  # encoded first, so that a record that fails to encode writes nothing
         if self.images and self.frames_written % self.image_every == 0:
             for name, topic in IMAGE_TOPICS.items():
                 img = getattr(rec, name)
                 if img is not None:  # the mask losslessly, the pictures as JPEG
                     fmt = "png" if name == "silhouette" else "jpeg"
-                    self._write(topic, t, seq, self._image(t, img, fmt))
+                    messages.append((topic, self._image(t, img, fmt)))
         if rec.parts:
-            self._write("/model/scene", t, seq, self._scene(t, rec.parts))
+            messages.append(("/model/scene", self._scene(t, rec.parts)))
         if rec.joints:
-            self._write("/model/transforms", t, seq, self._transforms(t, rec.joints))
+            messages.append(("/model/transforms", self._transforms(t, rec.joints)))
         if rec.ground_truth is not None:
-            self._write("/ground_truth", t, seq, json.dumps(rec.ground_truth).encode())
-        self._write("/fit", t, seq, json.dumps(rec.fit).encode())
+            messages.append(("/ground_truth", json.dumps(rec.ground_truth).encode()))
+        messages.append(("/fit", json.dumps(rec.fit).encode()))
+        for topic, data in messages:
+            self._write(topic, t, rec.index, data)
         self.frames_written += 1
         if self.frames_written % self.flush_every:
             return False
@@ -444,8 +450,6 @@ class RunLog:
 
 def _set_pose(pose_msg: Any, matrix: np.ndarray) -> None:
     m = np.asarray(matrix, dtype=np.float64)
-    if m.shape != (4, 4):
-        raise ValueError(f"a pose must be a 4x4 matrix, got {m.shape}")
     pose_msg.position.x, pose_msg.position.y, pose_msg.position.z = (float(v) for v in m[:3, 3])
     qx, qy, qz, qw = _quaternion(m[:3, :3])
     pose_msg.orientation.x, pose_msg.orientation.y = qx, qy

@@ -213,6 +213,13 @@ def test_bad_records_are_refused_at_the_door(tmp_path, rng):
         rec.joints = [Joint("knee", "hip", np.eye(4))]
         with pytest.raises(ValueError, match="unknown parent"):
             log.write_frame(rec)
+        rec = make_record(2, rng)
+        rec.fit = {**rec.fit, "energy": np.float32(1.0)}  # not JSON: nothing of the frame is written
+        with pytest.raises(TypeError):
+            log.write_frame(rec)
+        log.write_frame(make_record(3, rng))
+    s = log_summary(tmp_path / "r.mcap")
+    assert s["frames"] == 1 and {c["topic"]: c["messages"] for c in s["channels"]}["/camera/image"] == 1
     with pytest.raises(ValueError, match="compression"):
         RunLog(tmp_path / "s.mcap", metadata={}, compression="gzip")
 
