@@ -10,9 +10,13 @@ machine, not once per process.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 
-import taichi as ti
+os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")  # keep our CLI's stdout clean
+
+import taichi as ti  # noqa: E402
 
 _ARCHES = {
     "cpu": ti.cpu,
@@ -47,7 +51,8 @@ def init(arch: str | None = None, threads: int | None = None, *, debug: bool = F
                   default_fp=ti.f32, default_ip=ti.i32)
     if threads:
         kwargs["cpu_max_num_threads"] = int(threads)
-    ti.init(**kwargs)
+    with contextlib.redirect_stdout(io.StringIO()):  # ti.init prints "Starting on arch=..."
+        ti.init(**kwargs)
     _state.update(requested=name, arch=str(ti.lang.impl.current_cfg().arch).split(".")[-1],
                   threads=threads or os.cpu_count())
     return _state["arch"]

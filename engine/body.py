@@ -1,0 +1,426 @@
+"""The articulated body: a kinematic tree of superquadric parts (paper 2.1).
+
+The state is one float64 vector ``x = (x_a, x_d, x_i)``:
+
+* ``x_a`` joint parameters: the root's translation ``root_tx root_ty root_tz``
+  and rotation ``root_ry root_rx root_rz`` (applied in that order, heading
+  first), then 28 joint angles (lumbar 3, neck 3, shoulders 3, elbows 1,
+  wrists 2, hips 3, knees 1, ankles 1), each with anatomical limits;
+* ``x_d`` the 9 deformable shape parameters of every part (see
+  :mod:`superquadric`), named ``<part>.<shape name>``;
+* ``x_i`` 8 internal proportions: the hip, clavicle (shoulder) and skull-tip
+  joint positions, shared by the left and right sides (mirrored in x).
+
+Frames: world right-handed with y up; at rest every part frame is aligned
+with the world and the body faces +z, its left side towards +x. A part's frame
+sits at the joint that carries it; its superquadric is centred at ``center``
+in that frame. Positive angles mean flexion, abduction or outward rotation on
+both sides (the right side's axes are mirrored).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from . import superquadric as sq
+
+D = np.pi / 180
+
+
+@dataclass(frozen=True)
+class Dof:
+    name: str
+    axis: int        # 0, 1, 2 for the part frame's x, y, z
+    sign: float      # +1, or -1 for mirrored axes
+    lower: float     # radians
+    upper: float
+    rest: float = 0.0
+
+
+@dataclass(frozen=True)
+class Part:
+    name: str
+    parent: str | None
+    joint: str                     # name of the joint at this part's origin
+    offset: tuple                  # joint position in the parent frame at default proportions
+    dofs: tuple = ()
+    center: tuple = (0.0, 0.0, 0.0)
+    shape: tuple = ()              # 9 default shape parameters
+    proportions: tuple = ()        # ((proportion name, component, coefficient), ...)
+
+
+# Proportions x_i: name, default, lower, upper (metres).
+PROPORTIONS = (
+    ("hip_x", 0.09, 0.05, 0.14), ("hip_y", -0.06, -0.12, -0.01), ("hip_z", 0.0, -0.05, 0.05),
+    ("clavicle_x", 0.19, 0.13, 0.26), ("clavicle_y", 0.26, 0.18, 0.32), ("clavicle_z", 0.0, -0.05, 0.05),
+    ("skull_y", 0.09, 0.05, 0.14), ("skull_z", 0.0, -0.05, 0.05),
+)
+
+
+def _limb(side: str, *rest):
+    return side + "_" + rest[0]
+
+
+def _sides():
+    """The default body, close to H-Anim proportions (about 1.8 m tall)."""
+    parts = [
+        Part("pelvis", None, "root", (0, 0, 0), (), (0, 0, 0), (0.15, 0.10, 0.11, 0.6, 0.8, 0, 0, 0, 0)),
+        Part("abdomen", "pelvis", "lumbar", (0, 0.08, 0),
+             (Dof("lumbar_x", 0, 1, -30 * D, 70 * D), Dof("lumbar_z", 2, 1, -35 * D, 35 * D),
+              Dof("lumbar_y", 1, 1, -40 * D, 40 * D)),
+             (0, 0.09, 0), (0.135, 0.10, 0.10, 0.6, 0.8, 0, 0, 0, 0)),
+        Part("chest", "abdomen", "thorax", (0, 0.18, 0), (), (0, 0.14, 0),
+             (0.17, 0.16, 0.11, 0.5, 0.8, 0.12, 0, 0, 0)),
+        Part("neck", "chest", "neck", (0, 0.30, 0),
+             (Dof("neck_x", 0, 1, -50 * D, 60 * D), Dof("neck_z", 2, 1, -45 * D, 45 * D),
+              Dof("neck_y", 1, 1, -70 * D, 70 * D)),
+             (0, 0.045, 0), (0.05, 0.06, 0.05, 1, 1, 0, 0, 0, 0)),
+        Part("head", "neck", "skull", (0, 0.09, 0), (), (0, 0.09, 0.01),
+             (0.08, 0.11, 0.095, 0.9, 0.9, 0, 0, 0, 0),
+             (("skull_y", 1, 1.0), ("skull_z", 2, 1.0))),
+    ]
+    for side, s in (("l", 1.0), ("r", -1.0)):
+        parts += [
+            Part(f"{side}_upper_arm", "chest", f"{side}_shoulder", (s * 0.19, 0.26, 0),
+                 (Dof(f"{side}_shoulder_z", 2, s, -10 * D, 170 * D, 12 * D),
+                  Dof(f"{side}_shoulder_x", 0, -1, -60 * D, 170 * D),
+                  Dof(f"{side}_shoulder_y", 1, s, -90 * D, 90 * D)),
+                 (0, -0.15, 0), (0.05, 0.165, 0.05, 1, 1, 0.15, 0.15, 0, 0),
+                 (("clavicle_x", 0, s), ("clavicle_y", 1, 1.0), ("clavicle_z", 2, 1.0))),
+            Part(f"{side}_forearm", f"{side}_upper_arm", f"{side}_elbow", (0, -0.30, 0),
+                 (Dof(f"{side}_elbow", 0, -1, 0, 150 * D, 5 * D),),
+                 (0, -0.13, 0), (0.04, 0.14, 0.04, 1, 1, 0.2, 0.2, 0, 0)),
+            Part(f"{side}_hand", f"{side}_forearm", f"{side}_wrist", (0, -0.26, 0),
+                 (Dof(f"{side}_wrist_x", 0, -1, -70 * D, 80 * D), Dof(f"{side}_wrist_z", 2, s, -30 * D, 30 * D)),
+                 (0, -0.08, 0), (0.022, 0.085, 0.045, 0.8, 0.8, 0, 0, 0, 0)),
+            Part(f"{side}_thigh", "pelvis", f"{side}_hip", (s * 0.09, -0.06, 0),
+                 (Dof(f"{side}_hip_x", 0, -1, -30 * D, 120 * D), Dof(f"{side}_hip_z", 2, s, -25 * D, 60 * D),
+                  Dof(f"{side}_hip_y", 1, s, -45 * D, 45 * D)),
+                 (0, -0.21, 0), (0.075, 0.235, 0.075, 1, 1, 0.3, 0.3, 0, 0),
+                 (("hip_x", 0, s), ("hip_y", 1, 1.0), ("hip_z", 2, 1.0))),
+            Part(f"{side}_shin", f"{side}_thigh", f"{side}_knee", (0, -0.43, 0),
+                 (Dof(f"{side}_knee", 0, 1, 0, 150 * D, 3 * D),),
+                 (0, -0.21, 0), (0.055, 0.225, 0.055, 1, 1, 0.3, 0.3, 0, 0)),
+            Part(f"{side}_foot", f"{side}_shin", f"{side}_ankle", (0, -0.42, 0),
+                 (Dof(f"{side}_ankle", 0, 1, -25 * D, 50 * D),),
+                 (0, -0.045, 0.055), (0.045, 0.035, 0.12, 0.6, 0.8, 0, 0, 0, 0)),
+        ]
+    return tuple(parts)
+
+
+ROOT_DOFS = (
+    Dof("root_tx", 0, 1, -20.0, 20.0), Dof("root_ty", 1, 1, -5.0, 10.0), Dof("root_tz", 2, 1, -50.0, 50.0),
+    Dof("root_ry", 1, 1, -2 * np.pi, 2 * np.pi), Dof("root_rx", 0, 1, -np.pi / 2, np.pi / 2),
+    Dof("root_rz", 2, 1, -np.pi / 2, np.pi / 2),
+)
+
+
+def _axis_rotation(axis: int, angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    if axis == 0:
+        return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
+    if axis == 1:
+        return np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]])
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+
+
+def _cross(a, b) -> list:
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+@dataclass(frozen=True)
+class Kinematics:
+    """World frames of every part and the twists of the kinematic parameters, for one x."""
+
+    rotation: np.ndarray     # (P, 3, 3) part frame → world
+    origin: np.ndarray       # (P, 3) joint positions (part frame origins) in the world
+    twists: np.ndarray       # (6, K) (ω, v0): a moved point has velocity ω × p + v0
+    twist_param: np.ndarray  # (K,) index of the parameter each twist belongs to
+    twist_part: np.ndarray   # (K,) part whose subtree the twist moves
+
+
+@dataclass(frozen=True)
+class Mesh:
+    vertices: np.ndarray       # (N, 3) world
+    triangles: np.ndarray      # (T, 3)
+    vertex_part: np.ndarray    # (N,) part index of each vertex
+    triangle_part: np.ndarray  # (T,)
+
+
+@dataclass
+class BodyModel:
+    """Articulated superquadric body with a named, bounded parameter vector."""
+
+    parts: tuple
+    rings: int = 15
+    segments: int = 24
+    estimated: np.ndarray = field(default=None)
+
+    def __post_init__(self):
+        names = [d.name for d in ROOT_DOFS] + [d.name for p in self.parts for d in p.dofs]
+        self.n_joint = len(names)
+        names += [f"{p.name}.{s}" for p in self.parts for s in sq.SHAPE_NAMES]
+        names += [name for name, *_ in PROPORTIONS]
+        self.param_names = names
+        self.index = {n: i for i, n in enumerate(names)}
+        self.part_index = {p.name: i for i, p in enumerate(self.parts)}
+        if self.estimated is None:
+            self.estimated = self.joint_mask.copy()
+        self.grid = sq.angular_grid(self.rings, self.segments)
+        self._shape_cache: tuple[bytes, np.ndarray] | None = None
+
+    @classmethod
+    def default(cls, rings: int = 15, segments: int = 24) -> "BodyModel":
+        """The default 17-part body; ``rings × segments + 2`` nodes per part (6,154 by default)."""
+        return cls(_sides(), rings, segments)
+
+    def with_resolution(self, rings: int, segments: int) -> "BodyModel":
+        return BodyModel(self.parts, rings, segments, self.estimated.copy())
+
+    # ------------------------------------------------------------------ parameter layout
+    @cached_property
+    def joint_mask(self) -> np.ndarray:
+        m = np.zeros(len(self.param_names), bool)
+        m[: self.n_joint] = True
+        return m
+
+    @cached_property
+    def shape_slice(self) -> slice:
+        return slice(self.n_joint, self.n_joint + 9 * len(self.parts))
+
+    @cached_property
+    def proportion_slice(self) -> slice:
+        return slice(self.shape_slice.stop, len(self.param_names))
+
+    @cached_property
+    def limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) bounds of every parameter: radians, metres, shape units."""
+        dofs = list(ROOT_DOFS) + [d for p in self.parts for d in p.dofs]
+        lo = [d.lower for d in dofs] + list(np.tile(sq.SHAPE_LOWER, len(self.parts)))
+        hi = [d.upper for d in dofs] + list(np.tile(sq.SHAPE_UPPER, len(self.parts)))
+        lo += [p[2] for p in PROPORTIONS]
+        hi += [p[3] for p in PROPORTIONS]
+        return np.array(lo), np.array(hi)
+
+    @property
+    def n_nodes(self) -> int:
+        return self.grid.n_nodes * len(self.parts)
+
+    @property
+    def n_triangles(self) -> int:
+        return len(self.grid.triangles) * len(self.parts)
+
+    def rest_pose(self) -> np.ndarray:
+        """Upright at the world origin, feet on y = 0, facing +z, arms slightly away from the body."""
+        x = np.zeros(len(self.param_names))
+        for d in (d for p in self.parts for d in p.dofs):
+            x[self.index[d.name]] = d.rest
+        x[self.shape_slice] = np.concatenate([p.shape for p in self.parts])
+        x[self.proportion_slice] = [p[1] for p in PROPORTIONS]
+        x[self.index["root_ty"]] -= self.mesh(x).vertices[:, 1].min()
+        return x
+
+    def pose(self, base: np.ndarray | None = None, **values: float) -> np.ndarray:
+        """A copy of ``base`` (default: the rest pose) with named parameters set (radians, metres)."""
+        x = self.rest_pose() if base is None else np.array(base, dtype=np.float64)
+        for name, v in values.items():
+            x[self._index_of(name)] = v
+        return x
+
+    def _index_of(self, name: str) -> int:
+        try:
+            return self.index[name]
+        except KeyError:
+            raise ValueError(f"unknown parameter name {name!r}") from None
+
+    def check(self, params, *, clip: bool = False) -> np.ndarray:
+        """Validate a parameter vector: shape, finiteness and (unless ``clip``) limits."""
+        x = np.asarray(params, dtype=np.float64)
+        if x.shape != (len(self.param_names),):
+            raise ValueError(f"parameter vector must have shape ({len(self.param_names)},), got {x.shape}")
+        bad = ~np.isfinite(x)
+        if bad.any():
+            raise ValueError(f"parameters are not finite: {[self.param_names[i] for i in np.flatnonzero(bad)][:5]}")
+        lo, hi = self.limits
+        if clip:
+            return np.clip(x, lo, hi)
+        out = np.flatnonzero((x < lo - 1e-9) | (x > hi + 1e-9))
+        if out.size:
+            i = out[0]
+            raise ValueError(f"parameter {self.param_names[i]} = {x[i]:.4g} outside its limits "
+                             f"[{lo[i]:.4g}, {hi[i]:.4g}]" + (f" (+{out.size - 1} more)" if out.size > 1 else ""))
+        return x
+
+    # ------------------------------------------------------------------ kinematics
+    @cached_property
+    def _chain(self):
+        """The tree as index tuples, parents before children, and the static twist layout.
+
+        Per part: (part, parent or -1, rest offset, ((param, component, coef), ...)
+        for its proportions, ((param, axis, sign), ...) for its rotations).
+        Twist order: root translation, then per part its proportions and rotations.
+        """
+        root_rot = tuple((self.index[d.name], d.axis, d.sign) for d in ROOT_DOFS[3:])
+        chain, tparam, tpart = [], [0, 1, 2], [0, 0, 0]
+        for i, part in enumerate(self.parts):
+            parent = -1 if part.parent is None else self.part_index[part.parent]
+            props = tuple((self.index[n], comp, coef) for n, comp, coef in part.proportions)
+            dofs = root_rot if parent < 0 else tuple((self.index[d.name], d.axis, d.sign) for d in part.dofs)
+            chain.append((i, parent, np.array(part.offset, dtype=np.float64), props, dofs))
+            tparam += [p for p, *_ in props] + [p for p, *_ in dofs]
+            tpart += [i] * (len(props) + len(dofs))
+        if chain[0][1] != -1 or any(p >= i for i, p, *_ in chain[1:]):
+            raise ValueError("body parts must list the root first and parents before children")
+        return chain, np.array(tparam), np.array(tpart, dtype=np.int32)
+
+    def kinematics(self, params) -> Kinematics:
+        """Forward kinematics A(x_a, x_i) and the twist of every kinematic parameter.
+
+        A revolute parameter turning about the world axis w through the joint o
+        moves the points of its subtree with velocity w × (p − o) = w × p + o × w;
+        the root translation and the proportions (joint offsets) move them with a
+        constant velocity. Stacking (ω, v0) per parameter gives all node
+        Jacobians in one kernel (:func:`silpose.engine.projection.project_model`).
+        A proportion shared by the left and right joints has one twist per side.
+        """
+        x = np.asarray(params, dtype=np.float64)
+        chain, tparam, tpart = self._chain
+        n = len(chain)
+        Rw = np.empty((n, 3, 3))
+        ow = np.empty((n, 3))
+        tw = np.zeros((len(tparam), 6))
+        tw[[0, 1, 2], [3, 4, 5]] = 1.0
+        k = 3
+        for i, parent, offset, props, dofs in chain:
+            if parent < 0:
+                R, o = np.eye(3), x[:3].copy()
+            else:
+                R = Rw[parent]
+                off = offset.copy()
+                for p, comp, coef in props:
+                    off[comp] = coef * x[p]
+                    tw[k, 3:] = coef * R[:, comp]
+                    k += 1
+                o = ow[parent] + R @ off
+            for p, axis, sign in dofs:
+                w = R[:, axis] * sign
+                tw[k, :3] = w
+                tw[k, 3:] = _cross(o, w)
+                k += 1
+                R = R @ _axis_rotation(axis, sign * x[p])
+            Rw[i], ow[i] = R, o
+        return Kinematics(Rw, ow, tw.T, tparam, tpart)
+
+    @cached_property
+    def ancestors(self) -> np.ndarray:
+        """(parts, parts) 0/1: ``[m, j]`` is 1 when part j is m itself or an ancestor of m."""
+        n = len(self.parts)
+        A = np.eye(n, dtype=bool)
+        for m, part in enumerate(self.parts):
+            q = part.parent
+            while q is not None:
+                A[m, self.part_index[q]] = True
+                q = self.parts[self.part_index[q]].parent
+        return A.astype(np.int32)
+
+    # ------------------------------------------------------------------ geometry
+    def local_nodes(self, params) -> np.ndarray:
+        """(parts, M, 3) superquadric nodes D_p(x_d, u_i) of every part in its own frame."""
+        x = np.asarray(params, dtype=np.float64)
+        shapes = x[self.shape_slice]
+        key = shapes.tobytes()
+        if self._shape_cache is None or self._shape_cache[0] != key:
+            pts = np.stack([sq.surface(s, self.grid) for s in shapes.reshape(-1, 9)])
+            pts += np.array([p.center for p in self.parts])[:, None, :]
+            self._shape_cache = (key, pts)
+        return self._shape_cache[1]
+
+    def mesh(self, params, kin: Kinematics | None = None) -> Mesh:
+        """World mesh of the whole body: nodes p_i(x) = A(x_a, x_i, D_p(x_d, u_i))."""
+        kin = kin or self.kinematics(params)
+        local = self.local_nodes(params)
+        verts = np.matmul(local, kin.rotation.transpose(0, 2, 1)) + kin.origin[:, None, :]
+        return Mesh(verts.reshape(-1, 3), self.triangles, self.vertex_part, self.triangle_part)
+
+    @cached_property
+    def triangles(self) -> np.ndarray:
+        m = self.grid.n_nodes
+        return np.concatenate([self.grid.triangles + i * m for i in range(len(self.parts))]).astype(np.int32)
+
+    @cached_property
+    def vertex_part(self) -> np.ndarray:
+        return np.repeat(np.arange(len(self.parts), dtype=np.int32), self.grid.n_nodes)
+
+    @cached_property
+    def triangle_part(self) -> np.ndarray:
+        return np.repeat(np.arange(len(self.parts), dtype=np.int32), len(self.grid.triangles))
+
+    @property
+    def joint_names(self) -> list[str]:
+        """Names of :meth:`joint_positions`' rows: every part's joint, then end points."""
+        return [p.joint for p in self.parts] + ["head_top", "l_fingertip", "r_fingertip", "l_toe", "r_toe"]
+
+    def joint_positions(self, params) -> np.ndarray:
+        """(J, 3) world positions of the joints (``joint_names``), for accuracy metrics."""
+        kin = self.kinematics(params)
+        x = np.asarray(params, dtype=np.float64)
+        ends = []
+        for part, local in (("head", (0, 1, 0)), ("l_hand", (0, -1, 0)), ("r_hand", (0, -1, 0)),
+                            ("l_foot", (0, 0, 1)), ("r_foot", (0, 0, 1))):
+            i = self.part_index[part]
+            a = x[self.shape_slice].reshape(-1, 9)[i, :3]
+            p_local = np.array(self.parts[i].center) + np.array(local) * a
+            ends.append(kin.rotation[i] @ p_local + kin.origin[i])
+        return np.concatenate([kin.origin, np.array(ends)])
+
+    # ------------------------------------------------------------------ JSON
+    def to_json_dict(self, params, *, names=None, degrees: bool = True) -> dict:
+        """``{name: value}`` for the joint parameters (or ``names``); angles in degrees if asked."""
+        x = self.check(params)
+        names = names or self.param_names[: self.n_joint]
+        out = {"units": "deg"} if degrees else {}
+        for n in names:
+            v = float(x[self._index_of(n)])
+            out[n] = np.degrees(v) if degrees and self._is_angle(n) else v
+        return out
+
+    def from_json_dict(self, data: dict, base=None) -> np.ndarray:
+        """Parameters from ``{name: value}`` (``"units": "deg"`` for degrees), over ``base``."""
+        if not isinstance(data, dict):
+            raise ValueError("a pose must be a JSON object {name: value}")
+        data = dict(data)
+        units = data.pop("units", "rad")
+        if units not in ("rad", "deg"):
+            raise ValueError(f"pose units must be 'rad' or 'deg', got {units!r}")
+        unknown = [n for n in data if n not in self.index]
+        if unknown:
+            raise ValueError(f"unknown parameter name(s) in pose: {', '.join(map(str, unknown[:5]))}")
+        x = self.rest_pose() if base is None else np.array(base, dtype=np.float64)
+        for n, v in data.items():
+            try:
+                v = float(v)
+            except (TypeError, ValueError):
+                raise ValueError(f"pose value for {n!r} is not a number: {v!r}") from None
+            x[self.index[n]] = np.radians(v) if units == "deg" and self._is_angle(n) else v
+        return self.check(x)
+
+    def _is_angle(self, name: str) -> bool:
+        i = self.index[name]
+        return (i < self.n_joint and name not in ("root_tx", "root_ty", "root_tz")) or name.endswith(".bend_dir")
+
+    def save_pose(self, path, params, **kwargs) -> None:
+        with open(path, "w") as fh:
+            json.dump(self.to_json_dict(params, **kwargs), fh, indent=2)
+
+    def load_pose(self, path, base=None) -> np.ndarray:
+        try:
+            with open(path) as fh:
+                data = json.load(fh)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"pose file {path} is not valid JSON ({exc.msg}, line {exc.lineno})") from None
+        return self.from_json_dict(data, base)

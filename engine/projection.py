@@ -1,0 +1,82 @@
+"""Image points r_i(x) of every mesh node and their Jacobians J_i = ∂r_i/∂x (paper 2.2, eq. 12–13).
+
+All node Jacobians come from one data-parallel kernel
+(:func:`silpose.kernels.projection.project_articulated`): a node p with camera
+Jacobian C = ∂r/∂p (2×3) moves under the twist (ω, v0) of a parameter with
+velocity ω × p + v0, so its image Jacobian column is
+
+    C (ω × p + v0),
+
+for the nodes of the parameter's subtree. Shape
+parameters x_d, when estimated, move only their own part's nodes; their
+columns are central differences of the superquadric in the part frame, rotated
+to the world (cheap: one part's nodes per parameter).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from silpose.kernels.projection import project_articulated
+
+from .body import BodyModel
+from .camera import Camera
+from . import superquadric as sq
+
+
+@dataclass(frozen=True)
+class ModelProjection:
+    """A body projected through a camera: everything the likelihood terms need per view."""
+
+    vertices: np.ndarray   # (N, 3) world nodes p_i(x)
+    xy: np.ndarray         # (N, 2) image points r_i(x), pixels
+    depth: np.ndarray      # (N,) camera depth
+    in_front: np.ndarray   # (N,) bool
+    jacobian: np.ndarray | None  # (N, 2, K) ∂r_i/∂x for the ``columns``
+    columns: np.ndarray    # (K,) parameter indices of the Jacobian's columns
+
+
+def project_model(model: BodyModel, params, camera: Camera, *, columns=None,
+                  jacobian: bool = True) -> ModelProjection:
+    """Project all nodes and, if asked, their analytic Jacobians for ``columns``.
+
+    ``columns`` are parameter indices (default: ``model.estimated``).
+    """
+    x = model.check(params)
+    cols = np.flatnonzero(model.estimated) if columns is None else np.asarray(columns, dtype=int)
+    kin = model.kinematics(x)
+    verts = model.mesh(x, kin).vertices
+    if not jacobian:
+        p = camera.project(verts)
+        return ModelProjection(verts, p.xy, p.depth, p.in_front, None, cols)
+    column_of = np.full(len(model.param_names), -1)
+    column_of[cols] = np.arange(cols.size)
+    tw = np.flatnonzero(column_of[kin.twist_param] >= 0)
+    cam = (camera.fx, camera.fy, camera.cx, camera.cy, camera.R, camera.t)
+    xy, depth, J = project_articulated(
+        verts, *cam, point_group=model.vertex_part, twists=kin.twists[:, tw],
+        twist_group=kin.twist_part[tw], moves=model.ancestors,
+        twist_column=column_of[kin.twist_param[tw]], n_columns=cols.size, near=camera.near)
+    shape_cols = cols[(cols >= model.shape_slice.start) & (cols < model.shape_slice.stop)]
+    if shape_cols.size:
+        C = camera.project(verts, jacobian=True).jacobian
+        for c in shape_cols:
+            J[:, :, column_of[c]] = _shape_column(model, x, kin, C, c)
+    return ModelProjection(verts, xy, depth, depth > camera.near, J, cols)
+
+
+def _shape_column(model, x, kin, C, c) -> np.ndarray:
+    """∂r/∂x_d for one shape parameter: central differences of its part's superquadric."""
+    part, k = divmod(c - model.shape_slice.start, 9)
+    shape = x[model.shape_slice].reshape(-1, 9)[part]
+    h = 1e-6 * max(1.0, abs(shape[k]))
+    up, dn = shape.copy(), shape.copy()
+    up[k] += h
+    dn[k] -= h
+    d_world = (sq.surface(up, model.grid) - sq.surface(dn, model.grid)) / (2 * h) @ kin.rotation[part].T
+    column = np.zeros((model.n_nodes, 2))
+    nodes = slice(part * model.grid.n_nodes, (part + 1) * model.grid.n_nodes)
+    column[nodes] = np.einsum("nij,nj->ni", C[nodes], d_world)
+    return column
