@@ -291,6 +291,9 @@ class RunLog:
         Also ``os.fsync`` at each flush.
     jpeg_quality
         Quality of the JPEG images, 1–100.
+    chunk_size
+        mcap also finishes a chunk once it holds this many bytes (a cap on
+        memory when ``flush_every`` frames of images are large).
 
     Use it as a context manager; leaving the block (even by an exception)
     finishes the file. See the module docstring for what a crash leaves.
@@ -300,7 +303,7 @@ class RunLog:
                  image_every: int = 1, compression: str = "zstd", flush_every: int = 5,
                  fsync: bool = False, jpeg_quality: int = 90,
                  chunk_size: int = 8 * 1024 * 1024):
-        from mcap.writer import CompressionType, Writer
+        from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
         kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                  "none": CompressionType.NONE}
@@ -320,13 +323,15 @@ class RunLog:
         self.frames_flushed = 0
         self._file = open(path, "wb")
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=kinds[compression])
-        self._writer.start(profile="", library="silpose")
+        self._writer.start(profile="", library=f"silpose/{self.metadata['versions'].get('silpose', '?')} "
+                                               f"{LIBRARY_IDENTIFIER}")
         self._channels: dict[str, int] = {}
         self._protobuf = _protobuf_classes()
         self._finished = False
         self._writer.add_metadata("silpose", {
             k: v if isinstance(v, str) else json.dumps(v) for k, v in self.metadata.items()})
         self._write("/config", 0, 0, text.encode())
+        self.flush()  # a crash from here on leaves a readable file, with its config
 
     # -- context manager
     def __enter__(self) -> RunLog:
