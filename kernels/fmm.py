@@ -58,36 +58,36 @@ _DJ = (-1, 0, 1, -1, 1, -1, 0, 1)
 
 
 @ti.kernel
-def _march_kernel(v0: ti.types.ndarray(dtype=ti.f32, ndim=2),
-                  value: ti.types.ndarray(dtype=ti.f32, ndim=2),
-                  nearest: ti.types.ndarray(dtype=ti.i32, ndim=2),
-                  frozen: ti.types.ndarray(dtype=ti.u8, ndim=2),
+def _march_kernel(value: ti.types.ndarray(dtype=ti.f32, ndim=1),
+                  base: ti.types.ndarray(dtype=ti.f32, ndim=1),
+                  oy: ti.types.ndarray(dtype=ti.i32, ndim=1),
+                  ox: ti.types.ndarray(dtype=ti.i32, ndim=1),
+                  nearest: ti.types.ndarray(dtype=ti.i32, ndim=1),
+                  frozen: ti.types.ndarray(dtype=ti.u8, ndim=1),
+                  seeds: ti.types.ndarray(dtype=ti.i32, ndim=1),
                   head: ti.types.ndarray(dtype=ti.i32, ndim=1),
                   nxt: ti.types.ndarray(dtype=ti.i32, ndim=1),
                   item: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                  vmin: ti.f32, inv_width: ti.f32, stop: ti.f32):
-    H, W = value.shape[0], value.shape[1]
+                  width: ti.i32, vmin: ti.f32, inv_bucket: ti.f32, stop: ti.f32):
+    """Serial march on a padded, flattened image (border pixels frozen as sentinels).
+
+    Each pixel carries its offset ``(oy, ox)`` to its seed and the seed's initial
+    value ``base``; a frozen pixel offers neighbour ``q`` the exact value
+    ``base + |offset + step|``. ``nearest`` gets the flat index of the seed in
+    the unpadded image (-1 where unreached).
+    """
     nb = head.shape[0]
-    for i, j in ti.ndrange(H, W):
-        frozen[i, j] = ti.u8(0)
-        value[i, j] = ti.math.inf
-        nearest[i, j] = -1
-        if v0[i, j] <= stop:
-            value[i, j] = v0[i, j]
-            nearest[i, j] = i * W + j
     for b in range(nb):
         head[b] = -1
     ti.loop_config(serialize=True)
     for _ in range(1):
         n = 0
-        for i in range(H):
-            for j in range(W):
-                if nearest[i, j] >= 0:
-                    b = ti.min(ti.cast((value[i, j] - vmin) * inv_width, ti.i32), nb - 1)
-                    item[n] = i * W + j
-                    nxt[n] = head[b]
-                    head[b] = n
-                    n += 1
+        for k in range(seeds.shape[0]):
+            p = seeds[k]
+            base[p], oy[p], ox[p], frozen[p] = value[p], 0, 0, ti.u8(0)
+            b = ti.min(ti.cast((value[p] - vmin) * inv_bucket, ti.i32), nb - 1)
+            item[n], nxt[n], head[b] = p, head[b], n
+            n += 1
         b = 0
         while b < nb:
             e = head[b]
@@ -96,27 +96,24 @@ def _march_kernel(v0: ti.types.ndarray(dtype=ti.f32, ndim=2),
             else:
                 head[b] = nxt[e]
                 p = item[e]
-                i, j = p // W, p % W
-                if frozen[i, j] == 0:
-                    frozen[i, j] = ti.u8(1)
-                    s = nearest[i, j]
-                    si, sj = s // W, s % W
-                    vs = v0[si, sj]
+                if frozen[p] == 0:
+                    frozen[p] = ti.u8(1)
+                    vb, y, x = base[p], oy[p], ox[p]
                     for k in ti.static(range(8)):
-                        ni, nj = i + _DI[k], j + _DJ[k]
-                        if 0 <= ni < H and 0 <= nj < W:
-                            if frozen[ni, nj] == 0:
-                                dy, dx = ni - si, nj - sj
-                                c = vs + ti.sqrt(ti.cast(dy * dy + dx * dx, ti.f32))
-                                if c < value[ni, nj] and c <= stop:
-                                    value[ni, nj] = c
-                                    nearest[ni, nj] = s
-                                    bb = ti.cast((c - vmin) * inv_width, ti.i32)
-                                    bb = ti.min(ti.max(bb, b), nb - 1)
-                                    item[n] = ni * W + nj
-                                    nxt[n] = head[bb]
-                                    head[bb] = n
-                                    n += 1
+                        q = p + _DI[k] * width + _DJ[k]
+                        if frozen[q] == 0:
+                            yy, xx = y + _DI[k], x + _DJ[k]
+                            c = vb + ti.sqrt(ti.cast(yy * yy + xx * xx, ti.f32))
+                            if c < value[q] and c <= stop:
+                                value[q], base[q], oy[q], ox[q] = c, vb, yy, xx
+                                bb = ti.cast((c - vmin) * inv_bucket, ti.i32)
+                                bb = ti.min(ti.max(bb, b), nb - 1)
+                                item[n], nxt[n], head[bb] = q, head[bb], n
+                                n += 1
+    for p in range(value.shape[0]):
+        nearest[p] = -1
+        if value[p] < ti.math.inf:
+            nearest[p] = (p // width - 1 - oy[p]) * (width - 2) + (p % width - 1 - ox[p])
 
 
 @dataclass(frozen=True)
@@ -160,7 +157,7 @@ def _check_mask(mask, name: str = "mask") -> np.ndarray:
 
 
 def march(seeds: np.ndarray, values: np.ndarray | float = 0.0, *, stop: float | None = None,
-          bucket: float = 0.25) -> March:
+          inside: np.ndarray | None = None, bucket: float = 0.25) -> March:
     """Fast-march a front from ``seeds`` with initial ``values``: ``D(p) = min_s v(s) + |p - s|``.
 
     Parameters
@@ -190,30 +187,42 @@ def march(seeds: np.ndarray, values: np.ndarray | float = 0.0, *, stop: float | 
     and the queue. No seeds: ``+inf`` everywhere.
     """
     seeds = _check_mask(seeds, "seeds")
-    values = np.broadcast_to(np.asarray(values, dtype=np.float32), seeds.shape)
-    if not np.isfinite(values[seeds]).all():
+    values = np.asarray(values, dtype=np.float32)
+    if values.ndim and values.shape != seeds.shape:
+        raise ValueError(f"values has shape {values.shape}, expected {seeds.shape} or a scalar")
+    if not np.isfinite(values if values.ndim == 0 else values[seeds]).all():
         raise ValueError("values must be finite on the seeds")
+    if inside is not None and _check_mask(inside, "inside").shape != seeds.shape:
+        raise ValueError(f"inside has shape {inside.shape}, expected {seeds.shape}")
     if not bucket > 0:
         raise ValueError(f"bucket must be positive, got {bucket}")
     stop = _F32_MAX if stop is None else float(stop)
     if np.isnan(stop):
         raise ValueError("stop must not be NaN")
     H, W = seeds.shape
-    distance = np.full((H, W), np.inf, np.float32)
-    nearest = np.full((H, W), -1, np.int32)
     live = seeds & (values <= stop)
-    if not live.any():
-        return March(distance, nearest)
-    v0 = np.where(live, values, np.float32(np.inf)).astype(np.float32)
-    vmin = float(v0[live].min())
-    vmax = min(stop, float(v0[live].max()) + float(np.hypot(H, W)) + 2.0)
+    Hp, Wp = H + 2, W + 2
+    value = np.full((Hp, Wp), np.inf, np.float32)
+    value[1:-1, 1:-1] = np.where(live, values, np.float32(np.inf))
+    start = np.flatnonzero(value < np.inf).astype(np.int32)
+    if start.size == 0:
+        return March(np.full((H, W), np.inf, np.float32), np.full((H, W), -1, np.int32))
+    frozen = np.ones((Hp, Wp), np.uint8)  # the padding: sentinels the front never enters
+    frozen[1:-1, 1:-1] = 0 if inside is None else ~inside  # seeds are unfrozen by the kernel
+    vmin, vmax = float(value.flat[start].min()), float(value.flat[start].max())
+    vmax = min(stop, vmax + float(np.hypot(H, W)) + 2.0)
     nb = int((vmax - vmin) / bucket) + 2
-    pool = 9 * H * W  # each seed pushed once, each frozen pixel pushes <= 8 neighbours
+    pool = start.size + 8 * H * W  # each seed pushed once, each frozen pixel pushes <= 8
+    value = value.ravel()
+    nearest = np.empty(Hp * Wp, np.int32)
     runtime.ensure()
-    _march_kernel(v0, distance, nearest, np.empty((H, W), np.uint8),
+    _march_kernel(value, np.empty_like(value), np.empty(Hp * Wp, np.int32),
+                  np.empty(Hp * Wp, np.int32), nearest, frozen.ravel(), start,
                   np.empty(nb, np.int32), np.empty(pool, np.int32), np.empty(pool, np.int32),
-                  vmin, 1.0 / bucket, stop)
-    return March(distance, nearest)
+                  Wp, vmin, 1.0 / bucket, stop)
+    distance = value.reshape(Hp, Wp)[1:-1, 1:-1]
+    nearest = nearest.reshape(Hp, Wp)[1:-1, 1:-1]
+    return March(np.ascontiguousarray(distance), np.ascontiguousarray(nearest))
 
 
 def distance_transform(mask: np.ndarray, *, max_distance: float | None = None) -> np.ndarray:
@@ -244,6 +253,22 @@ def inward_distance(mask: np.ndarray, *, max_distance: float | None = None) -> n
     """Distance from every pixel inside ``mask`` to the nearest background pixel (0 outside).
 
     ``D_1`` of sec. 5, as ``scipy.ndimage.distance_transform_edt(mask)``; a
-    full mask (no background) gives ``+inf`` everywhere.
+    full mask (no background) gives ``+inf`` everywhere. The front starts at
+    the background pixels 4-adjacent to the mask (the nearest background pixel
+    of any mask pixel is one of them) and enters only the mask.
     """
-    return distance_transform(~_check_mask(mask), max_distance=max_distance)
+    d = march(border(~_check_mask(mask)), 0.0, stop=max_distance, inside=mask).distance
+    d[~mask] = 0
+    return d
+
+
+def border(region: np.ndarray) -> np.ndarray:
+    """Pixels of ``region`` with a 4-neighbour outside it (within the image), bool (H, W)."""
+    out = np.zeros_like(_check_mask(region, "region"))
+    for axis in (0, 1):
+        step = np.diff(region, axis=axis)
+        lo, hi = [slice(None)] * 2, [slice(None)] * 2
+        lo[axis], hi[axis] = slice(None, -1), slice(1, None)
+        out[tuple(lo)] |= step
+        out[tuple(hi)] |= step
+    return out & region
