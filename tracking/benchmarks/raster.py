@@ -1,0 +1,158 @@
+"""Benchmarks of the rasteriser, the field sampler and the accumulator (suite ``kernels``).
+
+Peers: ``cv2.fillPoly`` over the same triangles (coverage only, no depth) for
+:func:`~silpose.kernels.raster.rasterize`; ``scipy.ndimage.map_coordinates``
+(cubic B-spline, value only) for :func:`~silpose.kernels.sample.sample_field`;
+``np.einsum`` for :func:`~silpose.kernels.accumulate.accumulate`.
+"""
+
+import numpy as np
+
+from silpose.tracking.bench import Row, Skip, compare, suite
+
+SHAPE = (480, 640)
+CAMERA = (500.0, 500.0, 319.5, 239.5)     # fx, fy, cx, cy of a 640x480 pinhole
+
+# A standing person 3 m away, as ellipsoids: (centre x, y, z; semi-axes a, b, c), metres,
+# camera frame (x right, y down, z forward).
+PARTS = (
+    ((0.0, -0.25, 3.0), (0.17, 0.30, 0.11)),      # torso
+    ((0.0, -0.72, 3.0), (0.10, 0.12, 0.10)),      # head
+    ((0.0, 0.12, 3.0), (0.16, 0.10, 0.10)),       # pelvis
+    ((-0.23, -0.35, 2.95), (0.05, 0.16, 0.05)),   # upper arms
+    ((0.23, -0.35, 2.95), (0.05, 0.16, 0.05)),
+    ((-0.30, -0.05, 2.85), (0.04, 0.15, 0.04)),   # forearms
+    ((0.33, -0.08, 3.05), (0.04, 0.15, 0.04)),
+    ((-0.09, 0.42, 3.0), (0.07, 0.22, 0.07)),     # thighs
+    ((0.09, 0.42, 3.0), (0.07, 0.22, 0.07)),
+    ((-0.10, 0.85, 3.0), (0.05, 0.22, 0.05)),     # shins
+    ((0.10, 0.85, 2.95), (0.05, 0.22, 0.05)),
+)
+
+
+def body_mesh(n: int = 24):
+    """A body-like closed mesh projected to 640x480: ``(xy, depth, triangles)``.
+
+    Eleven overlapping ellipsoids, each a UV sphere with ``n`` latitude rings and
+    ``n`` meridians (``2 n (n - 1)`` triangles per part; 12,144 in all for n=24).
+    """
+    lat = np.linspace(0.0, np.pi, n + 1)[1:-1]
+    lon = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    unit = np.concatenate([
+        [[0.0, -1.0, 0.0]],
+        np.stack([np.sin(lat)[:, None] * np.cos(lon), -np.cos(lat)[:, None] * np.ones(n),
+                  np.sin(lat)[:, None] * np.sin(lon)], -1).reshape(-1, 3),
+        [[0.0, 1.0, 0.0]],
+    ])
+    ring = lambda k: 1 + k * n + np.arange(n)                       # noqa: E731
+    nxt = lambda k: 1 + k * n + (np.arange(n) + 1) % n               # noqa: E731
+    south = len(unit) - 1
+    tris = [np.stack([np.zeros(n, int), nxt(0), ring(0)], 1)]
+    for k in range(n - 2):
+        tris += [np.stack([ring(k), nxt(k), nxt(k + 1)], 1),
+                 np.stack([ring(k), nxt(k + 1), ring(k + 1)], 1)]
+    tris.append(np.stack([ring(n - 2), nxt(n - 2), np.full(n, south)], 1))
+    tris = np.concatenate(tris)
+    points, triangles = [], []
+    for centre, axes in PARTS:
+        triangles.append(tris + sum(len(p) for p in points))
+        points.append(np.asarray(centre) + unit * np.asarray(axes))
+    points, triangles = np.concatenate(points), np.concatenate(triangles)
+    fx, fy, cx, cy = CAMERA
+    z = points[:, 2]
+    xy = np.stack([fx * points[:, 0] / z + cx, fy * points[:, 1] / z + cy], 1)
+    return xy, z, triangles
+
+
+def fill_poly(xy, triangles, shape):
+    """``cv2.fillPoly`` of every triangle (8 fractional bits), no depth."""
+    import cv2
+
+    img = np.zeros(shape, np.uint8)
+    pts = np.round(xy[triangles] * 256).astype(np.int32)
+    cv2.fillPoly(img, list(pts), 1, lineType=cv2.LINE_8, shift=8)
+    return img.astype(bool)
+
+
+def iou(a, b) -> float:
+    return float((a & b).sum() / max((a | b).sum(), 1))
+
+
+@suite("kernels")
+def rasterize_rows(quick: bool) -> list[Row]:
+    from silpose.kernels import raster, runtime
+
+    runtime.ensure()
+    xy, z, triangles = body_mesh()
+    ours = raster.rasterize(xy, z, triangles, SHAPE).mask
+    peer = fill_poly(xy, triangles, SHAPE)
+    size = f"{len(triangles)} tris, 640x480"
+    return compare("kernels", "rasterize", size, {
+        "silpose.rasterize": lambda: raster.rasterize(xy, z, triangles, SHAPE),
+        "cv2.fillPoly": lambda: fill_poly(xy, triangles, SHAPE),
+    }, repeats=3 if quick else 15,
+        accuracy={"silpose.rasterize": {"iou_vs_fillPoly": round(iou(ours, peer), 5),
+                                        "pixels": int(ours.sum())}},
+        notes={"cv2.fillPoly": "coverage only, no z-buffer or triangle ids"})
+
+
+def _field(shape=SHAPE):
+    """A smooth distance-like field: distance to an ellipse-shaped blob."""
+    yy, xx = np.mgrid[: shape[0], : shape[1]]
+    r = np.hypot((xx - 320) / 90.0, (yy - 240) / 200.0)
+    return (np.maximum(r - 1.0, 0.0) * 120.0).astype(np.float32)
+
+
+@suite("kernels")
+def sample_rows(quick: bool) -> list[Row]:
+    from silpose.kernels import runtime, sample
+
+    runtime.ensure()
+    field = _field()
+    pts = np.random.default_rng(0).uniform([0, 0], [639, 479], (10_000, 2))
+
+    def scipy_cubic():
+        try:
+            from scipy import ndimage
+        except ImportError as exc:
+            raise Skip("scipy not installed") from exc
+        return ndimage.map_coordinates(field, [pts[:, 1], pts[:, 0]], order=3, mode="nearest")
+
+    value = sample.sample_field(field, pts)[0]
+    try:
+        diff = float(np.abs(value - scipy_cubic()).max())
+    except Skip:
+        diff = None
+    return compare("kernels", "sample_field", "10000 points, 640x480", {
+        "silpose.sample_field": lambda: sample.sample_field(field, pts),
+        "scipy.map_coordinates(order=3)": scipy_cubic,
+    }, repeats=3 if quick else 15,
+        accuracy={"silpose.sample_field": {} if diff is None else {"max_abs_diff_vs_scipy": diff}},
+        notes={"silpose.sample_field": "Catmull-Rom value + gradient + Hessian",
+               "scipy.map_coordinates(order=3)": "cubic B-spline (prefiltered), value only"})
+
+
+@suite("kernels")
+def accumulate_rows(quick: bool) -> list[Row]:
+    from silpose.kernels import accumulate, runtime
+
+    runtime.ensure()
+    rng = np.random.default_rng(0)
+    n, p = 10_000, 32
+    J, v = rng.normal(size=(n, 2, p)), rng.normal(size=(n, 2))
+    M, w = rng.normal(size=(n, 2, 2)), rng.uniform(size=n)
+
+    def peer():
+        g = np.einsum("n,nkp,nk->p", w, J, v, optimize=True)
+        H = np.einsum("n,nkp,nkl,nlq->pq", w, J, M, J, optimize=True)
+        return g, H
+
+    g, H = accumulate.accumulate(J, v, M, w)
+    g0, H0 = peer()
+    rel = max(float(np.abs(g - g0).max() / np.abs(g0).max()),
+              float(np.abs(H - H0).max() / np.abs(H0).max()))
+    return compare("kernels", "accumulate", f"{n} points x {p} params", {
+        "silpose.accumulate": lambda: accumulate.accumulate(J, v, M, w),
+        "np.einsum(optimize=True)": peer,
+    }, repeats=3 if quick else 15,
+        accuracy={"silpose.accumulate": {"max_rel_diff_vs_einsum": rel}})
