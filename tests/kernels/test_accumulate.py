@@ -1,0 +1,70 @@
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from silpose.kernels.accumulate import accumulate, gauss_newton
+
+
+def inputs(n, p, seed=0):
+    rng = np.random.default_rng(seed)
+    return (rng.normal(size=(n, 2, p)), rng.normal(size=(n, 2)), rng.normal(size=(n, 2, 2)),
+            rng.uniform(0.1, 2.0, n))
+
+
+@given(n=st.sampled_from([0, 1, 2, 3, 63, 64, 65, 200]), p=st.integers(1, 12),
+       weighted=st.booleans(), seed=st.integers(0, 1000))
+def test_accumulate_matches_einsum(n, p, weighted, seed):
+    J, v, M, w = inputs(n, p, seed)
+    g, H = accumulate(J, v, M, w if weighted else None)
+    w = w if weighted else np.ones(n)
+    assert g.shape == (p,) and H.shape == (p, p) and g.dtype == H.dtype == np.float64
+    np.testing.assert_allclose(g, np.einsum("n,nkp,nk->p", w, J, v), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(H, np.einsum("n,nkp,nkl,nlq->pq", w, J, M, J), rtol=1e-12, atol=1e-12)
+
+
+@given(n=st.sampled_from([0, 1, 5, 64, 130]), p=st.integers(1, 10), seed=st.integers(0, 1000))
+def test_gauss_newton_matches_einsum(n, p, seed):
+    rng = np.random.default_rng(seed)
+    J, r, w = rng.normal(size=(n, p)), rng.normal(size=n), rng.uniform(size=n)
+    g, H = gauss_newton(J, r, w)
+    np.testing.assert_allclose(g, np.einsum("n,n,np->p", w, r, J), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(H, np.einsum("n,np,nq->pq", w, J, J), rtol=1e-12, atol=1e-12)
+    g1, H1 = gauss_newton(J, r)
+    np.testing.assert_allclose(H1, J.T @ J, rtol=1e-12, atol=1e-12)
+
+
+def test_zero_points_give_zeros():
+    g, H = accumulate(np.zeros((0, 2, 4)), np.zeros((0, 2)), np.zeros((0, 2, 2)))
+    assert (g == 0).all() and (H == 0).all() and H.shape == (4, 4)
+
+
+def test_deterministic_large():
+    J, v, M, w = inputs(10_000, 32, seed=7)
+    g0, H0 = accumulate(J, v, M, w)
+    for _ in range(3):
+        g, H = accumulate(J, v, M, w)
+        np.testing.assert_array_equal(g, g0)
+        np.testing.assert_array_equal(H, H0)
+    ref = np.einsum("n,nkp,nkl,nlq->pq", w, J, M, J, optimize=True)
+    assert np.abs(H0 - ref).max() <= 1e-9 * np.abs(ref).max()
+
+
+@pytest.mark.parametrize("args, match", [
+    ((np.zeros((3, 3, 4)), np.zeros((3, 2)), np.zeros((3, 2, 2))), "J must have shape"),
+    ((np.zeros((3, 2, 4)), np.zeros((2, 2)), np.zeros((3, 2, 2))), "v must have shape"),
+    ((np.zeros((3, 2, 4)), np.zeros((3, 2)), np.zeros((3, 2, 3))), "M must have shape"),
+    ((np.zeros((3, 2, 4)), np.zeros((3, 2)), np.zeros((3, 2, 2)), np.zeros(4)), "w must have shape"),
+    ((np.full((3, 2, 4), np.nan), np.zeros((3, 2)), np.zeros((3, 2, 2))), "J contains NaN"),
+    ((np.zeros((3, 2, 4)), np.zeros((3, 2), complex), np.zeros((3, 2, 2))), "real numbers"),
+])
+def test_bad_input(args, match):
+    with pytest.raises(ValueError, match=match):
+        accumulate(*args)
+
+
+def test_gauss_newton_bad_input():
+    with pytest.raises(ValueError, match="r must have shape"):
+        gauss_newton(np.zeros((3, 2)), np.zeros(4))
+    with pytest.raises(ValueError, match="J must have shape"):
+        gauss_newton(np.zeros((3, 2, 1)), np.zeros(3))
