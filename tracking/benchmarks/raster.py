@@ -1,6 +1,7 @@
 """Benchmarks of the rasteriser, the field sampler and the accumulator (suite ``kernels``).
 
-Peers: ``cv2.fillPoly`` over the same triangles (coverage only, no depth) for
+Peers: ``cv2.fillConvexPoly`` per triangle (coverage only, no depth; OpenCV fills
+edge-inclusive, so its mask is ~0.5 px fatter all round) for
 :func:`~silpose.kernels.raster.rasterize`; ``scipy.ndimage.map_coordinates``
 (cubic B-spline, value only) for :func:`~silpose.kernels.sample.sample_field`;
 ``np.einsum`` for :func:`~silpose.kernels.accumulate.accumulate`.
@@ -65,12 +66,17 @@ def body_mesh(n: int = 24):
 
 
 def fill_poly(xy, triangles, shape):
-    """``cv2.fillPoly`` of every triangle (8 fractional bits), no depth."""
+    """OpenCV coverage of the same triangles, no depth: one ``cv2.fillConvexPoly`` each.
+
+    (A single ``cv2.fillPoly`` call over all triangles fills by even-odd parity, so
+    it empties every pixel covered an even number of times: both sides of a closed
+    mesh. Hence one call per triangle, 8 fractional bits.)
+    """
     import cv2
 
     img = np.zeros(shape, np.uint8)
-    pts = np.round(xy[triangles] * 256).astype(np.int32)
-    cv2.fillPoly(img, list(pts), 1, lineType=cv2.LINE_8, shift=8)
+    for tri in np.round(xy[triangles] * 256).astype(np.int32):
+        cv2.fillConvexPoly(img, tri, 1, lineType=cv2.LINE_8, shift=8)
     return img.astype(bool)
 
 
@@ -89,11 +95,11 @@ def rasterize_rows(quick: bool) -> list[Row]:
     size = f"{len(triangles)} tris, 640x480"
     return compare("kernels", "rasterize", size, {
         "silpose.rasterize": lambda: raster.rasterize(xy, z, triangles, SHAPE),
-        "cv2.fillPoly": lambda: fill_poly(xy, triangles, SHAPE),
+        "cv2.fillConvexPoly": lambda: fill_poly(xy, triangles, SHAPE),
     }, repeats=3 if quick else 15,
-        accuracy={"silpose.rasterize": {"iou_vs_fillPoly": round(iou(ours, peer), 5),
+        accuracy={"silpose.rasterize": {"iou_vs_cv2": round(iou(ours, peer), 5),
                                         "pixels": int(ours.sum())}},
-        notes={"cv2.fillPoly": "coverage only, no z-buffer or triangle ids"})
+        notes={"cv2.fillConvexPoly": "coverage only (Python loop over triangles), edge-inclusive"})
 
 
 def _field(shape=SHAPE):
@@ -134,7 +140,8 @@ def sample_rows(quick: bool) -> list[Row]:
 
 @suite("kernels")
 def accumulate_rows(quick: bool) -> list[Row]:
-    from silpose.kernels import accumulate, runtime
+    from silpose.kernels.accumulate import accumulate
+    from silpose.kernels import runtime
 
     runtime.ensure()
     rng = np.random.default_rng(0)
@@ -147,12 +154,12 @@ def accumulate_rows(quick: bool) -> list[Row]:
         H = np.einsum("n,nkp,nkl,nlq->pq", w, J, M, J, optimize=True)
         return g, H
 
-    g, H = accumulate.accumulate(J, v, M, w)
+    g, H = accumulate(J, v, M, w)
     g0, H0 = peer()
     rel = max(float(np.abs(g - g0).max() / np.abs(g0).max()),
               float(np.abs(H - H0).max() / np.abs(H0).max()))
     return compare("kernels", "accumulate", f"{n} points x {p} params", {
-        "silpose.accumulate": lambda: accumulate.accumulate(J, v, M, w),
+        "silpose.accumulate": lambda: accumulate(J, v, M, w),
         "np.einsum(optimize=True)": peer,
     }, repeats=3 if quick else 15,
         accuracy={"silpose.accumulate": {"max_rel_diff_vs_einsum": rel}})
