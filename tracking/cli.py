@@ -71,6 +71,25 @@ def cmd_bench(args) -> int:
     return 0
 
 
+# ----------------------------------------------------------------------------- smooth
+def cmd_smooth(args) -> int:
+    import cv2
+
+    from silpose.engine.skeleton import skeleton_smoothing, smoothing_panel
+
+    image = cv2.imread(args.image, cv2.IMREAD_GRAYSCALE)
+    if image is None:
+        raise UserError(f"cannot read image {args.image!r}")
+    mask = image > 127
+    result = skeleton_smoothing(mask, args.threshold)
+    union = (mask | result.smoothed).sum()
+    iou = (mask & result.smoothed).sum() / union if union else 1.0
+    if not cv2.imwrite(args.output, smoothing_panel(result, mask)):
+        raise UserError(f"cannot write image {args.output!r}")
+    print(f"threshold {result.threshold:.2f} px; IoU raw->smoothed {iou:.4f}; wrote {args.output}")
+    return 0
+
+
 # ----------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     from silpose import __version__
@@ -94,6 +113,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_bench)
 
     # further commands register below (smooth, track, log)
+    p = sub.add_parser("smooth", help="skeleton-based smoothing of a silhouette image (fig. 6 panel)")
+    p.add_argument("image", metavar="IMAGE", help="silhouette image; pixels > 127 are foreground")
+    p.add_argument("--threshold", type=float, metavar="T",
+                   help="pruning threshold, px of boundary length; default: automatic")
+    p.add_argument("-o", "--output", default="smooth.png", help="output panel PNG")
+    p.set_defaults(func=cmd_smooth)
+
     from silpose.tracking import logcli
 
     logcli.register(sub)
