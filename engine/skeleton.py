@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from silpose.kernels import march
+from silpose.kernels import collapse, march
 from silpose.kernels.fmm import _check_mask
 
 #: Importance (px of boundary) above which a pixel counts as a skeleton point at
@@ -45,7 +45,8 @@ class SmoothingResult:
     Attributes
     ----------
     mask : bool
-        The raw silhouette (after filling holes shorter than the threshold).
+        The silhouette smoothed: the raw one with the holes and blobs whose
+        contour is at most twice the threshold filled and erased.
     distance : float32
         ``D_1``: distance of each silhouette pixel to the background, 0 outside.
     importance : float32
@@ -125,24 +126,27 @@ def _boundary_parameter(inside: np.ndarray, flat, ids, arc):
     return u, c
 
 
-def _importance(inside: np.ndarray, nearest, u, c, perimeters):
-    """Largest boundary distance between the fronts of 4-neighbours (wrap-around aware)."""
-    total = perimeters.sum()
-    imp = np.zeros(inside.size, np.float64)
-    fg = np.flatnonzero(inside)
-    for offset in (1, inside.shape[1]):
-        q = fg + offset  # in range: the padded border is background
-        both = inside.ravel()[q]
-        p, q = fg[both], q[both]
-        sp, sq = nearest[p], nearest[q]
-        cp, cq = c[sp], c[sq]
-        du = np.abs(u[sp] - u[sq])
-        same = cp == cq
-        d = np.where(same, np.minimum(du, perimeters[cp] - du), total)
-        d[(cp < 0) | (cq < 0)] = 0
-        imp[p] = np.maximum(imp[p], d)
-        imp[q] = np.maximum(imp[q], d)
-    return imp.reshape(inside.shape)
+def _drop_insignificant(mask: np.ndarray, threshold: float) -> np.ndarray:
+    """Fill the holes and erase the blobs whose contour is at most ``2 * threshold`` long.
+
+    A blob with a single contour of length ``L`` has no skeleton point of
+    importance above ``L / 2``, so pruning at ``threshold >= L / 2`` removes it
+    whole: erasing it first changes nothing but the cost (speckle noise would
+    otherwise spread the work over the whole frame). A hole is the
+    complement's blob and is filled by the same rule.
+    """
+    padded = np.pad(mask, 1).astype(np.uint8)
+    if not padded.any():
+        return mask.copy()
+    contours, parents, _, _, _, perimeters = _contours(padded)
+    small = perimeters <= 2 * threshold
+    holes = parents >= 0
+    big_hole_in = np.zeros(len(contours), bool)
+    big_hole_in[parents[holes & ~small]] = True
+    for select, colour in ((small & holes, 1), (small & ~holes & ~big_hole_in, 0)):
+        cv2.drawContours(padded, [contours[k] for k in np.flatnonzero(select)], -1, colour,
+                         thickness=cv2.FILLED)
+    return padded[1:-1, 1:-1].astype(bool)
 
 
 def skeleton_smoothing(mask: np.ndarray, threshold: float | None = None) -> SmoothingResult:
@@ -185,24 +189,20 @@ def skeleton_smoothing(mask: np.ndarray, threshold: float | None = None) -> Smoo
         raise ValueError(f"threshold must be a non-negative number of pixels, got {threshold}")
     if threshold is None:
         threshold = auto_threshold(mask)
-    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    kept = _drop_insignificant(mask, threshold)
+    rows, cols = np.flatnonzero(kept.any(axis=1)), np.flatnonzero(kept.any(axis=0))
     if rows.size == 0:
         zero = np.zeros(mask.shape, np.float32)
-        return SmoothingResult(mask, zero, zero, mask, mask, mask, float(threshold))
+        return SmoothingResult(kept, zero, zero, kept, kept, kept, float(threshold))
     box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
-    crop = np.pad(mask[box], 1).astype(np.uint8)
-
+    crop = np.pad(kept[box], 1).astype(np.uint8)
     contours, parents, flat, ids, arc, perimeters = _contours(crop)
-    small = np.flatnonzero((parents >= 0) & (perimeters <= 2 * threshold))
-    if small.size:
-        cv2.drawContours(crop, [contours[k] for k in small], -1, 1, thickness=cv2.FILLED)
-        contours, parents, flat, ids, arc, perimeters = _contours(crop)
     inside = crop.astype(bool)
     u, c = _boundary_parameter(inside, flat, ids, arc)
 
     front = march((c >= 0).reshape(inside.shape), inside=inside)
     d1 = np.where(inside, front.distance, 0).astype(np.float32)
-    imp = _importance(inside, front.nearest.ravel(), u, c, perimeters)
+    imp = collapse(front, u.reshape(inside.shape), c.reshape(inside.shape), perimeters, inside)
     skeleton = imp > SKELETON_MIN
     pruned = skeleton & (imp > threshold)
     smoothed = march(pruned, -d1, stop=0.0).distance < 0

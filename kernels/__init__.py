@@ -1,13 +1,13 @@
 """Taichi primitives: numpy in, numpy out. Imports nothing else of silpose."""
 
 from . import runtime
-from .fmm import March, border, distance_transform, inward_distance, march
+from .fmm import March, border, collapse, distance_transform, inward_distance, march
 from .accumulate import accumulate, gauss_newton
 from .raster import (Raster, rasterize, signed_area, triangle_pixel_area, visible_nodes,
                      visible_triangles)
 from .sample import sample_field
 
-__all__ = ["runtime", "March", "border", "distance_transform", "inward_distance", "march",
+__all__ = ["runtime", "March", "border", "collapse", "distance_transform", "inward_distance", "march",
            "Raster", "rasterize", "signed_area", "triangle_pixel_area", "visible_nodes",
            "visible_triangles", "accumulate", "gauss_newton",
            "sample_field"]

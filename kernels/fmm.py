@@ -10,7 +10,9 @@ thin wrapper over :func:`march`:
   optional stop value (the re-inflation of sec. 5 starts from ``-D_1`` on the
   skeleton and stops at 0), returning the nearest seed of every pixel so that
   any per-seed label or value (the boundary parameter ``U`` of the augmented
-  FMM) travels with the front: :meth:`March.carry`.
+  FMM) travels with the front: :meth:`March.carry`;
+* :func:`collapse` -- the AFMM skeleton measure: how much boundary collapses
+  between 4-neighbours' fronts.
 
 Two deliberate deviations from the textbook FMM, both measured (DESIGN.md,
 "Figures measured"; 2 cores, 640x480, person-sized mask):
@@ -116,6 +118,32 @@ def _march_kernel(value: ti.types.ndarray(dtype=ti.f32, ndim=1),
             nearest[p] = (p // width - 1 - oy[p]) * (width - 2) + (p % width - 1 - ox[p])
 
 
+@ti.kernel
+def _collapse_kernel(nearest: ti.types.ndarray(dtype=ti.i32, ndim=2),
+                     region: ti.types.ndarray(dtype=ti.u8, ndim=2),
+                     u: ti.types.ndarray(dtype=ti.f32, ndim=1),
+                     contour: ti.types.ndarray(dtype=ti.i32, ndim=1),
+                     perimeter: ti.types.ndarray(dtype=ti.f32, ndim=1),
+                     total: ti.f32,
+                     out: ti.types.ndarray(dtype=ti.f32, ndim=2)):
+    H, W = nearest.shape[0], nearest.shape[1]
+    for i, j in ti.ndrange(H, W):
+        best = 0.0
+        s = nearest[i, j]
+        if region[i, j] and s >= 0 and contour[s] >= 0:
+            for k in ti.static(range(4)):
+                ni, nj = i + (0, 0, 1, -1)[k], j + (1, -1, 0, 0)[k]
+                if 0 <= ni < H and 0 <= nj < W:
+                    t = nearest[ni, nj]
+                    if region[ni, nj] and t >= 0 and contour[t] >= 0:
+                        d = total
+                        if contour[t] == contour[s]:
+                            du = ti.abs(u[s] - u[t])
+                            d = ti.min(du, perimeter[contour[s]] - du)
+                        best = ti.max(best, d)
+        out[i, j] = best
+
+
 @dataclass(frozen=True)
 class March:
     """Result of :func:`march`.
@@ -145,6 +173,47 @@ class March:
         out = field.ravel()[np.maximum(self.nearest, 0)]
         out[self.nearest < 0] = fill
         return out
+
+
+def collapse(front: March, u: np.ndarray, contour: np.ndarray, perimeters: np.ndarray,
+             region: np.ndarray) -> np.ndarray:
+    """Length of boundary collapsing between the fronts of 4-neighbours (AFMM [3]_), float32 (H, W).
+
+    Parameters
+    ----------
+    front : March
+        A march from boundary seeds.
+    u : float array (H, W)
+        Boundary parameter (arc length along its contour) at each seed.
+    contour : int array (H, W)
+        Contour id of each seed, ``-1`` where none.
+    perimeters : float array (K,)
+        Length of each contour.
+    region : bool (H, W)
+        Pixels to measure; neighbours outside it are ignored.
+
+    Returns
+    -------
+    float32 (H, W)
+        ``max_q min(|dU|, L - |dU|)`` over the 4-neighbours ``q`` in ``region``
+        whose fronts come from the same contour (of length ``L``; the minimum
+        takes the wrap-around of a closed contour into account), and
+        ``sum(perimeters)`` where a neighbour's front comes from another
+        contour. 0 outside ``region``.
+    """
+    region = _check_mask(region, "region")
+    shape = front.nearest.shape
+    if region.shape != shape or np.shape(u) != shape or np.shape(contour) != shape:
+        raise ValueError(f"u, contour and region must have shape {shape}")
+    perimeters = np.asarray(perimeters, np.float32)
+    out = np.zeros(shape, np.float32)
+    runtime.ensure()
+    _collapse_kernel(front.nearest, region.view(np.uint8),
+                     np.ascontiguousarray(u, np.float32).ravel(),
+                     np.ascontiguousarray(contour, np.int32).ravel(),
+                     perimeters if perimeters.size else np.zeros(1, np.float32),
+                     float(perimeters.sum()), out)
+    return out
 
 
 def _check_mask(mask, name: str = "mask") -> np.ndarray:
