@@ -7,7 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from silpose.kernels import distance_transform, inward_distance, march
+from silpose.kernels import collapse, distance_transform, inward_distance, march
 from silpose.tracking.benchmarks.shapes import noisy, person_mask
 
 MEAN_TOL, MAX_TOL = 0.30, 1.0  # the accuracy targets, px
@@ -169,3 +169,18 @@ def test_bad_march_arguments_raise():
         march(seeds, bucket=0)
     with pytest.raises(ValueError, match="stop"):
         march(seeds, stop=float("nan"))
+
+
+def test_collapse_measures_boundary_between_feet_with_wrap_around():
+    H, W = 9, 20
+    seeds = np.zeros((H, W), bool)
+    seeds[0] = seeds[-1] = True
+    u = np.zeros((H, W))
+    u[0] = (np.arange(W) + 15) % 20  # contour 0 closes between columns 4 and 5
+    u[-1] = np.arange(W)
+    contour = np.full((H, W), -1)
+    contour[0], contour[-1] = 0, 1
+    imp = collapse(march(seeds), u, contour, [20.0, 50.0], ~seeds)
+    np.testing.assert_allclose(imp[1], 1.0)  # feet one step apart, also across the wrap
+    assert (imp[3:6] == 70.0).any(axis=0).all()  # fronts from different contours meet
+    assert (imp[seeds] == 0).all()
