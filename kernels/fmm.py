@@ -35,6 +35,11 @@ Two deliberate deviations from the textbook FMM, both measured (DESIGN.md,
    since values are exact distances to carried seeds the effect on accuracy is
    far below the target.
 
+Measured with both in place (``silpose bench --suite kernels``, same run, same
+2 cores, 640x480 person mask): 20 ms against scikit-fmm's 144 ms (7x faster;
+target 4x), scipy EDT 11.5 ms, OpenCV exact 2.6 ms; error against the exact
+transform mean 1e-6 px, max 0.012 px (targets 0.30 and 1.0).
+
 References
 ----------
 .. [1] J. A. Sethian, "A fast marching level set method for monotonically

@@ -4,6 +4,8 @@ import cv2
 import numpy as np
 import pytest
 import scipy.ndimage as ndi
+from hypothesis import given
+from hypothesis import strategies as st
 
 from silpose.engine.skeleton import skeleton_smoothing, smooth_silhouette, smoothing_panel
 from silpose.kernels import border
@@ -116,6 +118,19 @@ def test_threshold_zero_returns_the_mask_within_a_pixel(person):
     r = skeleton_smoothing(raw, 0.0)
     assert not (r.smoothed & ~r.mask).any()
     assert not (r.mask & ~r.smoothed & ~border(r.mask)).any()
+
+
+@given(st.integers(0, 2**31 - 1), st.floats(0.0, 40.0))
+def test_smoothed_is_inside_the_kept_mask(seed, threshold):
+    rng = np.random.default_rng(seed)
+    raw = ndi.gaussian_filter(rng.random((40, 56)), 2.0) > 0.5
+    r = skeleton_smoothing(raw, threshold)
+    assert not (r.smoothed & ~r.mask).any()
+    assert not (r.pruned & ~r.smoothed).any()
+    assert not (r.mask & ~raw & ~ndi.binary_fill_holes(raw)).any()  # only holes get filled
+    zero = skeleton_smoothing(raw, 0.0)
+    edge = border(np.pad(raw, 1))[1:-1, 1:-1]  # outside the frame counts as background
+    assert not (raw & ~zero.smoothed & ~edge).any()
 
 
 def test_larger_thresholds_smooth_more(person):
