@@ -213,7 +213,7 @@ def collapse(front: March, u: np.ndarray, contour: np.ndarray, perimeters: np.nd
     perimeters = np.asarray(perimeters, np.float32)
     out = np.zeros(shape, np.float32)
     runtime.ensure()
-    _collapse_kernel(front.nearest, region.view(np.uint8),
+    _collapse_kernel(front.nearest, np.ascontiguousarray(region).view(np.uint8),
                      np.ascontiguousarray(u, np.float32).ravel(),
                      np.ascontiguousarray(contour, np.int32).ravel(),
                      perimeters if perimeters.size else np.zeros(1, np.float32),
