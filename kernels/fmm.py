@@ -73,8 +73,7 @@ def _march_kernel(value: ti.types.ndarray(dtype=ti.f32, ndim=1),
                   frozen: ti.types.ndarray(dtype=ti.u8, ndim=1),
                   seeds: ti.types.ndarray(dtype=ti.i32, ndim=1),
                   head: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                  nxt: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                  item: ti.types.ndarray(dtype=ti.i32, ndim=1),
+                  pool: ti.types.ndarray(dtype=ti.i32, ndim=1),
                   width: ti.i32, vmin: ti.f32, inv_bucket: ti.f32, stop: ti.f32):
     """Serial march on a padded, flattened image (border pixels frozen as sentinels).
 
@@ -93,7 +92,7 @@ def _march_kernel(value: ti.types.ndarray(dtype=ti.f32, ndim=1),
             p = seeds[k]
             base[p], oy[p], ox[p], frozen[p] = value[p], 0, 0, ti.u8(0)
             b = ti.min(ti.cast((value[p] - vmin) * inv_bucket, ti.i32), nb - 1)
-            item[n], nxt[n], head[b] = p, head[b], n
+            pool[2 * n], pool[2 * n + 1], head[b] = p, head[b], n
             n += 1
         b = 0
         while b < nb:
@@ -101,8 +100,8 @@ def _march_kernel(value: ti.types.ndarray(dtype=ti.f32, ndim=1),
             if e < 0:
                 b += 1
             else:
-                head[b] = nxt[e]
-                p = item[e]
+                head[b] = pool[2 * e + 1]
+                p = pool[2 * e]
                 if frozen[p] == 0:
                     frozen[p] = ti.u8(1)
                     vb, y, x = base[p], oy[p], ox[p]
@@ -115,7 +114,7 @@ def _march_kernel(value: ti.types.ndarray(dtype=ti.f32, ndim=1),
                                 value[q], base[q], oy[q], ox[q] = c, vb, yy, xx
                                 bb = ti.cast((c - vmin) * inv_bucket, ti.i32)
                                 bb = ti.min(ti.max(bb, b), nb - 1)
-                                item[n], nxt[n], head[bb] = q, head[bb], n
+                                pool[2 * n], pool[2 * n + 1], head[bb] = q, head[bb], n
                                 n += 1
     for p in range(value.shape[0]):
         nearest[p] = -1
@@ -292,7 +291,7 @@ def march(seeds: np.ndarray, values: np.ndarray | float = 0.0, *, stop: float | 
     runtime.ensure()
     _march_kernel(value, np.empty_like(value), np.empty(Hp * Wp, np.int32),
                   np.empty(Hp * Wp, np.int32), nearest, frozen.ravel(), start,
-                  np.empty(nb, np.int32), np.empty(pool, np.int32), np.empty(pool, np.int32),
+                  np.empty(nb, np.int32), np.empty(2 * pool, np.int32),
                   Wp, vmin, 1.0 / bucket, stop)
     distance = value.reshape(Hp, Wp)[1:-1, 1:-1]
     nearest = nearest.reshape(Hp, Wp)[1:-1, 1:-1]
