@@ -36,8 +36,8 @@ Two deliberate deviations from the textbook FMM, both measured (DESIGN.md,
    far below the target.
 
 Measured with both in place (``silpose bench --suite kernels``, same run, same
-2 cores, 640x480 person mask): 20 ms against scikit-fmm's 144 ms (7x faster;
-target 4x), scipy EDT 11.5 ms, OpenCV exact 2.6 ms; error against the exact
+2 cores, 640x480 person mask): 18 ms against scikit-fmm's 137 ms (7.5x faster;
+target 4x), scipy EDT 11 ms, OpenCV exact 3-4 ms; error against the exact
 transform mean 1e-6 px, max 0.012 px (targets 0.30 and 1.0).
 
 References
