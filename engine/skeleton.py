@@ -226,7 +226,7 @@ def smoothing_panel(result: SmoothingResult, raw: np.ndarray | None = None) -> n
     """Figure 6 as one BGR uint8 image: raw, distance, skeleton by importance, pruned, smoothed.
 
     ``raw`` is the silhouette as given (default ``result.mask``, which has the
-    small holes filled); the smoothed tile outlines it in red.
+    small holes filled and small blobs erased); the smoothed tile outlines it in red.
     """
     raw = result.mask if raw is None else _check_mask(raw)
 
