@@ -90,6 +90,30 @@ def cmd_smooth(args) -> int:
     return 0
 
 
+# ----------------------------------------------------------------------------- track
+def cmd_track(args) -> int:
+    from silpose.engine import Camera
+    from silpose.tracking.sources import open_source
+    from silpose.tracking.tracker import default_camera, track
+
+    source = open_source(args.source, start=args.start, frames=args.frames)
+    if args.camera:
+        camera = Camera.load(args.camera)
+    elif getattr(source, "camera", None) is None:
+        camera = default_camera(*source.size, fov_y_deg=args.fov, eye=_floats(args.eye, 3, "--eye"),
+                                target=_floats(args.target, 3, "--target"))
+    else:
+        camera = None  # the source's own (the demo's)
+    roi = tuple(int(v) for v in _floats(args.roi, 4, "--roi")) if args.roi else None
+    if args.image_every < 1:
+        raise UserError(f"--image-every must be >= 1, got {args.image_every}")
+    summary = track(source, args.output, init=args.init, camera=camera, roi=roi,
+                    background=args.background, images=not args.no_images,
+                    image_every=args.image_every)
+    print(summary)
+    return 0
+
+
 # ----------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     from silpose import __version__
@@ -119,6 +143,26 @@ def build_parser() -> argparse.ArgumentParser:
                    help="pruning threshold, px of boundary length; default: automatic")
     p.add_argument("-o", "--output", default="smooth.png", help="output panel PNG")
     p.set_defaults(func=cmd_smooth)
+
+    p = sub.add_parser("track", help="track a person through a video, a folder of images or the demo")
+    p.add_argument("source", nargs="?", metavar="SOURCE", help="video file or folder of images; "
+                   "none: the built-in demo")
+    p.add_argument("-o", "--output", required=True, metavar="RUN.mcap", help="run log to write")
+    p.add_argument("--frames", type=int, metavar="N", help="track at most N frames")
+    p.add_argument("--start", type=int, default=0, metavar="K", help="first frame index")
+    p.add_argument("--init", metavar="POSE.json", help="pose of the first frame; default automatic")
+    p.add_argument("--roi", metavar="x,y,w,h", help="box around the subject in the first frame")
+    p.add_argument("--background", metavar="IMG", help="image of the empty scene; default the demo's, "
+                   "else the temporal median of frames sampled over the source")
+    p.add_argument("--no-images", action="store_true", help="leave the image channels out of the log")
+    p.add_argument("--image-every", type=int, default=1, metavar="K", help="log images every K-th frame")
+    g = p.add_argument_group("camera (a JSON file; else the source's own, or a look-at camera from "
+                             "these flags: 1.2 m high, 5 m from the subject, level)")
+    g.add_argument("--camera", metavar="CAM.json", help="camera JSON (see Camera.save)")
+    g.add_argument("--fov", type=float, default=55.0, help="vertical field of view, degrees")
+    g.add_argument("--eye", default="0,1.2,5", help="camera position x,y,z in metres (floor: y = 0)")
+    g.add_argument("--target", default="0,1.2,0", help="point looked at x,y,z in metres")
+    p.set_defaults(func=cmd_track)
 
     from silpose.tracking import logcli
 
