@@ -68,6 +68,7 @@ class TrackerConfig:
     terms: tuple = ("area", "attraction")   #: likelihood terms (paper sec. 4)
     max_iterations: int = 30                #: per fit
     start_iterations: int = 8               #: per candidate of the automatic start
+    start_refine: int = 3                   #: best candidates then fitted to the end
     smoothing: float | None = None          #: skeleton pruning threshold (None: automatic)
     min_area: int = 300                     #: px; a smaller subject counts as no person
     iou_threshold: float = 0.75             #: a fit below this IoU has failed
@@ -239,9 +240,10 @@ class Tracker:
             init, self.init = self.init, None
             return self._fit(mask, init, fits)
         candidates = self.start_candidates(mask)
-        quick = [self._fit(mask, x, fits, self.config.start_iterations) for x in candidates]
-        best = max(quick, key=_iou_key)
-        return max([best, self._fit(mask, best.params, fits)], key=_iou_key)
+        quick = sorted((self._fit(mask, x, fits, self.config.start_iterations) for x in candidates),
+                       key=_iou_key, reverse=True)
+        return max([self._fit(mask, q.params, fits) for q in quick[: self.config.start_refine]],
+                   key=_iou_key)
 
     def start_candidates(self, mask: np.ndarray) -> list[np.ndarray]:
         """Upright poses stood on the floor below the silhouette, at several headings and strides.
@@ -250,7 +252,7 @@ class Tracker:
         (the feet); when its ray does not reach the floor, the depth comes from
         the box height against the model's height. Each heading of
         ``start_headings_deg`` is tried standing, and in mid-stride with either
-        leg forward (arms swinging opposite).
+        leg forward (arms swinging opposite), its lowest point on the floor.
         """
         ys, xs = np.nonzero(mask)
         u, v = 0.5 * (xs.min() + xs.max()), float(ys.max())
@@ -265,8 +267,13 @@ class Tracker:
             strides.append({f"{lead}_hip_x": 20 * D, f"{trail}_hip_x": -15 * D, f"{trail}_knee": 20 * D,
                             f"{lead}_shoulder_x": -15 * D, f"{trail}_shoulder_x": 15 * D})
         lo, hi = self.model.limits
-        return [np.clip(self.model.pose(base, root_ry=h * D, **legs), lo, hi)
-                for h in self.config.start_headings_deg for legs in strides]
+        out = []
+        for h in self.config.start_headings_deg:
+            for legs in strides:
+                x = np.clip(self.model.pose(base, root_ry=h * D, **legs), lo, hi)
+                x[self.model.index["root_ty"]] -= self.model.mesh(x).vertices[:, 1].min()  # feet down
+                out.append(x)
+        return out
 
 
 # ----------------------------------------------------------------------------- accuracy

@@ -1,0 +1,186 @@
+"""The tracker on the built-in demo: prediction, automatic start, failures, the run log, the CLI."""
+
+import numpy as np
+import pytest
+
+from silpose.engine import BodyModel, render_silhouette
+from silpose.engine.fit import FitResult
+from silpose.engine.silhouette import SilhouetteExtractor
+from silpose.tracking import read_log
+from silpose.tracking.cli import main
+from silpose.tracking.demo import DemoSource
+from silpose.tracking.log import CHANNELS, log_summary
+from silpose.tracking.sources import Frame
+from silpose.tracking.tracker import Tracker, TrackerConfig, pose_errors, track
+
+MODEL = BodyModel.default()
+#: A cheap automatic start for the tests that are not about it.
+QUICK_START = TrackerConfig(start_headings_deg=(90.0,), start_refine=1)
+
+
+def truth_pose(demo, index):
+    """The demo's true joint parameters on the tracker's own shape and proportions."""
+    x = MODEL.rest_pose()
+    x[: MODEL.n_joint] = demo.truth(index)[: MODEL.n_joint]
+    return x
+
+
+def iou(a, b):
+    return (a & b).sum() / (a | b).sum()
+
+
+class Edited:
+    """The demo with some frames replaced: ``empty`` frames show the bare background;
+    iterating past ``interrupt_at`` raises KeyboardInterrupt (a Ctrl-C)."""
+
+    def __init__(self, demo, empty=(), interrupt_at=None):
+        self.demo, self.empty, self.interrupt_at = demo, set(empty), interrupt_at
+        self.name, self.fps, self.size = "edited demo", demo.fps, demo.size
+        self.camera, self.background = demo.camera, demo.background
+
+    def __len__(self):
+        return len(self.demo)
+
+    def __iter__(self):
+        for f in self.demo:
+            if f.index == self.interrupt_at:
+                raise KeyboardInterrupt
+            yield Frame(f.index, f.time_s, self.demo.background.copy()) if f.index in self.empty else f
+
+
+def fit(iou_value, energy=1.0):
+    return FitResult(MODEL.rest_pose(), energy, {}, 3, True, "xtol", iou=iou_value)
+
+
+# ----------------------------------------------------------------------------- parts, no fit needed
+def test_constant_velocity_prediction_is_clipped_to_the_limits():
+    tr = Tracker(MODEL, DemoSource(frames=1).camera, SilhouetteExtractor())
+    a = MODEL.pose(l_knee=0.2, root_tx=0.0)
+    b = MODEL.pose(l_knee=0.5, root_tx=0.1)
+    tr.good.extend([(4, a), (5, b)])
+    p = tr.predict(6)
+    assert p[MODEL.index["l_knee"]] == pytest.approx(0.8) and p[MODEL.index["root_tx"]] == pytest.approx(0.2)
+    assert tr.predict(7)[MODEL.index["root_tx"]] == pytest.approx(0.3)          # over a gap, per frame
+    tr.good.extend([(6, MODEL.pose(l_knee=2.5))])
+    assert tr.predict(7)[MODEL.index["l_knee"]] == pytest.approx(MODEL.limits[1][MODEL.index["l_knee"]])
+
+
+def test_failure_detection():
+    tr = Tracker(MODEL, DemoSource(frames=1).camera, SilhouetteExtractor(), config=TrackerConfig())
+    assert tr.failed(fit(0.7)) and not tr.failed(fit(0.8))
+    assert tr.failed(fit(float("nan"))) and tr.failed(fit(0.9, float("nan")))
+    tr.energies.extend([1.0, 1.2, 0.9])
+    assert tr.failed(fit(0.9, energy=4.5)) and not tr.failed(fit(0.9, energy=3.0))
+
+
+def test_automatic_start_stands_the_body_where_the_silhouette_meets_the_floor():
+    demo = DemoSource(frames=1)
+    tr = Tracker(MODEL, demo.camera, SilhouetteExtractor(demo.background))
+    mask = render_silhouette(demo.model, demo.truth(0), demo.camera)
+    cands = tr.start_candidates(mask)
+    assert len(cands) == 6 * 3
+    true_root = demo.truth(0)[:3]
+    for x in cands:
+        MODEL.check(x)
+        assert np.hypot(*(x[[0, 2]] - true_root[[0, 2]])) < 0.15
+        assert MODEL.mesh(x).vertices[:, 1].min() == pytest.approx(0.0, abs=0.02)  # on the floor
+    headings = sorted({round(np.degrees(x[MODEL.index["root_ry"]])) for x in cands})
+    assert headings == [-90, -45, 0, 45, 90, 180]
+
+
+def test_pose_errors_vanish_at_the_truth_only():
+    demo = DemoSource(frames=1)
+    zero = pose_errors(demo.model, demo.truth(0), demo.camera, demo.truth(0), demo.truth_joints(0))
+    assert all(v == pytest.approx(0.0, abs=1e-9) for v in zero.values())
+    off = pose_errors(demo.model, demo.model.pose(demo.truth(0), l_knee=1.0), demo.camera,
+                      demo.truth(0), demo.truth_joints(0))
+    assert off["joint_angle_deg"] == pytest.approx(np.degrees(1.0 - demo.truth(0)[MODEL.index["l_knee"]]) / 28)
+    assert off["joint_2d_px"] > 0.5 and off["joint_3d_mm"] > 5
+
+
+# ----------------------------------------------------------------------------- with the fit
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    demo = DemoSource(frames=3)
+    path = tmp_path_factory.mktemp("run") / "run.mcap"
+    summary = track(demo, path, init=truth_pose(demo, 0), progress=False)
+    return demo, path, summary
+
+
+def test_log_has_every_channel_and_matches_the_tracker(short_run):
+    demo, path, summary = short_run
+    info = log_summary(path)
+    assert not info["truncated"] and info["frames"] == summary.frames == 3
+    assert {c["topic"] for c in info["channels"]} == set(CHANNELS)
+    assert info["config"]["camera"] == demo.camera.to_dict()
+    frames = list(read_log(path, images=True))
+    assert [f.index for f in frames] == [0, 1, 2]
+    errors = []
+    for f in frames:
+        fit = f.fit
+        assert fit["param_names"] == MODEL.param_names and fit["status"] != "no_person"
+        assert set(fit["timings_ms"]) == {"predict", "extract", "smooth", "distance", "fit", "log"}
+        assert set(fit["terms"]) >= {"area", "attraction"}
+        assert f.image.shape == f.overlay.shape == (480, 640, 3) and f.silhouette.dtype == bool
+        # the logged iou is that of the logged params against the logged silhouette
+        model_mask = render_silhouette(MODEL, np.array(fit["params"]), demo.camera)
+        assert iou(model_mask, f.silhouette) == pytest.approx(fit["iou"], abs=1e-6)
+        # and the logged errors those of the logged params against the logged truth
+        gt = f.ground_truth
+        assert np.allclose(gt["params"], demo.truth(f.index)) and np.allclose(gt["joints"], demo.truth_joints(f.index))
+        again = pose_errors(MODEL, np.array(fit["params"]), demo.camera, np.array(gt["params"]), np.array(gt["joints"]))
+        assert again == pytest.approx(gt["errors"])
+        errors.append(again["joint_2d_px"])
+    assert summary.mean_iou == pytest.approx(np.mean([f.fit["iou"] for f in frames]))
+    assert summary.joint_2d_px == pytest.approx(np.mean(errors))
+    assert frames[0].fit["mode"] == "start" and frames[1].fit["mode"] == "track"
+    assert frames[1].fit["subject"]["reason"] == "largest overlap with prior"
+
+
+def test_no_person_is_logged_and_tracking_resumes(tmp_path):
+    demo = DemoSource(frames=5)
+    source = Edited(demo, empty={2})
+    summary = track(source, tmp_path / "gap.mcap", init=truth_pose(demo, 0), images=False,
+                    progress=False, config=QUICK_START)
+    fits = [f.fit for f in read_log(tmp_path / "gap.mcap")]
+    assert [f["status"] == "no_person" for f in fits] == [False, False, True, False, False]
+    assert fits[2]["params"] == [] and fits[2]["iou"] is None and fits[2]["subject"] is None
+    assert fits[3]["mode"] == "start" and fits[4]["mode"] == "track"       # automatic start again
+    assert fits[3]["iou"] > 0.7 and fits[4]["iou"] > 0.7
+    assert summary.no_person == 1 and summary.starts == 2
+
+
+def test_ctrl_c_closes_the_log_first(tmp_path, capsys):
+    demo = DemoSource(frames=5)
+    path = tmp_path / "cut.mcap"
+    with pytest.raises(KeyboardInterrupt):
+        track(Edited(demo, interrupt_at=2), path, init=truth_pose(demo, 0), images=False, progress=False)
+    info = log_summary(path)
+    assert not info["truncated"] and info["frames"] == 2
+    assert f"2 frames in {path}" in capsys.readouterr().err
+
+
+def test_cli_track_demo_and_errors(tmp_path, capsys):
+    demo = DemoSource(frames=1)
+    pose = tmp_path / "pose.json"
+    MODEL.save_pose(pose, truth_pose(demo, 0))
+    out = tmp_path / "cli.mcap"
+    assert main(["track", "-o", str(out), "--frames", "1", "--init", str(pose), "--no-images"]) == 0
+    printed = capsys.readouterr().out
+    assert "1 frames" in printed and "against the truth" in printed
+    assert log_summary(out)["frames"] == 1
+    (tmp_path / "bad.mp4").write_bytes(b"not a video")
+    for argv in (["track", str(tmp_path / "missing.mp4")], ["track", str(tmp_path / "bad.mp4")],
+                 ["track", "--roi", "1,2,3"], ["track", "--init", str(tmp_path / "none.json")]):
+        assert main(argv + ["-o", str(tmp_path / "x.mcap")]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("silpose: error: ") and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_demo_tracked_with_the_automatic_start_meets_the_targets(tmp_path):
+    """30 frames of the demo from the automatic start: mean IoU >= 0.9, joints within 5 px."""
+    summary = track(None, tmp_path / "demo.mcap", frames=30, images=False, progress=False)
+    print(summary)
+    assert summary.frames == 30 and summary.no_person == 0
+    assert summary.mean_iou >= 0.9
+    assert summary.joint_2d_px <= 5.0
