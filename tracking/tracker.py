@@ -478,10 +478,12 @@ def track(source, output, *, frames: int | None = None, start: int = 0, init=Non
                 step = tracker.step(frame.index, frame.image)
                 clock = time.perf_counter()
                 rec = FrameRecord(frame.index, frame.time_s, {})
+                with_images = log.images and log.frames_written % log.image_every == 0
+                if with_images:
+                    rec.image, rec.silhouette = frame.image, step.silhouette
                 if step.result is not None:
                     rec.parts, rec.joints = scene(model, step.params)
-                    if log.images and log.frames_written % log.image_every == 0:
-                        rec.image, rec.silhouette = frame.image, step.silhouette
+                    if with_images:
                         rec.overlay = draw_overlay(frame.image, model, step.params, camera,
                                                    silhouette=step.silhouette)
                 if truth is not None:
