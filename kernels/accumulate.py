@@ -21,45 +21,53 @@ BLOCKS = 64
 """Fixed number of point blocks: the summation order, hence the result, does not
 depend on the number of threads."""
 
+_V4 = ti.types.vector(4, ti.f64)
+
 
 @ti.kernel
 def _weigh(J: ti.types.ndarray(dtype=ti.f64, ndim=3), v: ti.types.ndarray(dtype=ti.f64, ndim=2),
            M: ti.types.ndarray(dtype=ti.f64, ndim=3), w: ti.types.ndarray(dtype=ti.f64, ndim=1),
-           A: ti.types.ndarray(dtype=ti.f64, ndim=2), U: ti.types.ndarray(dtype=ti.f64, ndim=2),
-           wv: ti.types.ndarray(dtype=ti.f64, ndim=1)):
-    """Column r = i K + k (node i, row k): A = J^T, U = (w M J)^T, wv = w v."""
-    rows, params = J.shape[1], J.shape[2]
-    for i, k in ti.ndrange(J.shape[0], rows):
-        r = i * rows + k
-        wv[r] = w[i] * v[i, k]
-        for q in range(params):
-            s = ti.f64(0.0)
-            for m in range(rows):
-                s += M[i, k, m] * J[i, m, q]
-            A[q, r] = J[i, k, q]
-            U[q, r] = w[i] * s
+           rows: ti.template(), copy: ti.i32,
+           A: ti.types.ndarray(dtype=ti.f64, ndim=2), U: ti.types.ndarray(dtype=ti.f64, ndim=2)):
+    """Row r = i rows + k (node i, row k): A = J_i, U = [w_i M_i J_i | w_i v_i | 0], padded.
+
+    ``copy = 0`` when A is J itself (P a multiple of 4)."""
+    params = J.shape[2]
+    for i in range(J.shape[0]):
+        wi = w[i]
+        for k in ti.static(range(rows)):
+            r = i * rows + k
+            for q in range(params):
+                s = ti.f64(0.0)
+                for m in ti.static(range(rows)):
+                    s += M[i, k, m] * J[i, m, q]
+                U[r, q] = wi * s
+            U[r, params] = wi * v[i, k]
+            for q in range(params + 1, U.shape[1]):
+                U[r, q] = 0.0
+            if copy:
+                for q in range(params):
+                    A[r, q] = J[i, k, q]
+                for q in range(params, A.shape[1]):
+                    A[r, q] = 0.0
 
 
 @ti.kernel
-def _blocks(A: ti.types.ndarray(dtype=ti.f64, ndim=2), U: ti.types.ndarray(dtype=ti.f64, ndim=2),
-            wv: ti.types.ndarray(dtype=ti.f64, ndim=1), rows: ti.i32,
-            g: ti.types.ndarray(dtype=ti.f64, ndim=2), H: ti.types.ndarray(dtype=ti.f64, ndim=3)):
-    """Partials of block b, row p: parallel over (b, p), serial over the block's columns."""
-    params, n = A.shape[0], A.shape[1] // rows
-    for b, p in ti.ndrange(BLOCKS, params):
-        r0, r1 = (b * n // BLOCKS) * rows, ((b + 1) * n // BLOCKS) * rows
-        s = ti.f64(0.0)
-        for r in range(r0, r1):
-            s += A[p, r] * wv[r]
-        g[b, p] = s
-        for q in range(params):
-            h = ti.f64(0.0)
-            for r in range(r0, r1):
-                h += A[p, r] * U[q, r]
-            H[b, p, q] = h
+def _tiles(A: ti.types.ndarray(dtype=_V4, ndim=2), U: ti.types.ndarray(dtype=_V4, ndim=2),
+           rows: ti.i32, symmetric: ti.i32, H: ti.types.ndarray(dtype=ti.f64, ndim=3)):
+    """Partial of block b, 4x4 tile (cp, cq) of [H | g]: parallel over (b, cp, cq),
+    serial over the block's rows in order, 16 register accumulators."""
+    n = A.shape[0] // rows
+    for b, cp, cq in ti.ndrange(BLOCKS, A.shape[1], U.shape[1]):
+        if symmetric == 0 or cq >= cp:
+            acc = ti.Matrix.zero(ti.f64, 4, 4)
+            for r in range((b * n // BLOCKS) * rows, ((b + 1) * n // BLOCKS) * rows):
+                acc += A[r, cp].outer_product(U[r, cq])
+            for k, m in ti.static(ti.ndrange(4, 4)):
+                H[b, 4 * cp + k, 4 * cq + m] = acc[k, m]
 
 
-def _array(x, name: str, shape: tuple) -> np.ndarray:
+def _array(x, name: str, shape: tuple, finite: bool = True) -> np.ndarray:
     """``x`` as contiguous float64 of ``shape`` (None = any), finite, or ValueError."""
     x = np.asarray(x)
     if x.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, x.shape)):
@@ -67,22 +75,50 @@ def _array(x, name: str, shape: tuple) -> np.ndarray:
         raise ValueError(f"{name} must have shape {want}, got {x.shape}")
     if not (np.issubdtype(x.dtype, np.floating) or np.issubdtype(x.dtype, np.integer)):
         raise ValueError(f"{name} must be real numbers, got dtype {x.dtype}")
-    if not np.isfinite(x).all():
+    if finite and not np.isfinite(x).all():
         raise ValueError(f"{name} contains NaN or infinite values")
     return np.ascontiguousarray(x, np.float64)
 
 
-def _reduce(J, v, M, w):
+_cache: dict = {}
+
+
+def _buffers(nrows: int, ca: int, cu: int):
+    """Work arrays for the last size seen, reused (calls are not thread-safe)."""
+    key = (nrows, ca, cu)
+    if _cache.get("key") != key:
+        _cache.clear()
+        _cache.update(key=key, bufs=(np.empty((nrows, ca, 4)), np.empty((nrows, cu, 4)),
+                                     np.zeros((BLOCKS, 4 * ca, 4 * cu))))
+    return _cache["bufs"]
+
+
+def _reduce(J, v, M, w, names):
+    """Blocked sums; ``names`` of (J, v, M, w) for the finiteness messages."""
     n, rows, params = J.shape
     if n == 0 or params == 0:
         return np.zeros(params), np.zeros((params, params))
     runtime.ensure()
-    A, U = np.empty((params, n * rows)), np.empty((params, n * rows))
-    wv = np.empty(n * rows)
-    g, H = np.empty((BLOCKS, params)), np.empty((BLOCKS, params, params))
-    _weigh(J, v, M, w, A, U, wv)
-    _blocks(A, U, wv, rows, g, H)
-    return g.sum(0), H.sum(0)
+    symmetric = rows == 1 or np.array_equal(M[:, 0, 1], M[:, 1, 0])
+    ca, cu = (params + 3) // 4, (params + 4) // 4      # 4-wide chunks of A and of U (+ g column)
+    A, U, Hb = _buffers(n * rows, ca, cu)
+    copy = params % 4 != 0
+    if not copy:
+        A = J.reshape(n * rows, ca, 4)
+    _weigh(J, v, M, w, rows, int(copy), A.reshape(n * rows, 4 * ca), U.reshape(n * rows, 4 * cu))
+    _tiles(A, U, rows, int(symmetric), Hb)
+    with np.errstate(invalid="ignore", over="ignore"):    # NaN input: raised below
+        Hg = Hb.sum(0)
+    g, H = Hg[:params, params].copy(), np.ascontiguousarray(Hg[:params, :params])
+    if symmetric:
+        H = np.triu(H) + np.triu(H, 1).T
+    if not (np.isfinite(g).all() and np.isfinite(H).all()):
+        # a NaN or infinity anywhere in the input reaches g or H (IEEE products and
+        # sums never turn them finite), so the inputs are only scanned here
+        for x, name in zip((J, v, M, w), names):
+            if name and not np.isfinite(x).all():
+                raise ValueError(f"{name} contains NaN or infinite values")
+    return g, H
 
 
 def accumulate(J, v, M, w=None):
@@ -108,22 +144,30 @@ def accumulate(J, v, M, w=None):
 
     Notes
     -----
-    A first kernel, parallel over nodes, lays out ``J_i^T`` and
-    ``(w_i M_i J_i)^T`` as the columns of two (P, 2N) matrices. The nodes are
-    split into :data:`BLOCKS` contiguous blocks; a second kernel, parallel over
-    (block, parameter p), sums the block's columns serially (contiguous rows,
-    register accumulators) into the partials ``g_b[p]`` and ``H_b[p, :]``; numpy
-    adds the partials in block order. No atomics touch the P x P matrix, and the order
-    of every addition is fixed, so repeated calls give bit-identical results on
-    any thread count. Zero nodes give
-    zeros. All arithmetic is float64.
+    A first Taichi kernel, parallel over nodes, lays out the rows ``J_i`` as a
+    (2N, P) matrix A (J itself when P is a multiple of 4, else a zero-padded
+    copy) and ``[w_i M_i J_i | w_i v_i]`` as U, so that ``[H | g] = A^T U``. The
+    nodes are split into :data:`BLOCKS` contiguous blocks; a second kernel,
+    parallel over (block, 4x4 tile of ``[H | g]``), sums the block's rows
+    serially into 16 register accumulators (contiguous 4-wide loads); numpy adds
+    the partials in block order. When every ``M_i`` is symmetric (checked
+    exactly), only the tiles on and above the diagonal are formed and mirrored,
+    halving the work. No atomics touch the P x P matrix, and the order of every
+    addition is fixed, so repeated calls give bit-identical results on any
+    thread count. Zero nodes give zeros. All arithmetic is float64.
+
+    Inputs are scanned for NaN/infinity only when ``g`` or ``H`` comes out
+    non-finite (IEEE sums and products never turn them finite), which saves a
+    pass over J on the hot path. Work arrays are reused between calls of the
+    same size, so calls are not thread-safe. A BLAS GEMM on the same A, U was
+    measured no faster here (2 cores, shared) than the symmetric tile kernel.
     """
-    J = _array(J, "J", (None, 2, None))
+    J = _array(J, "J", (None, 2, None), finite=False)
     n = len(J)
-    v = _array(v, "v", (n, 2))
-    M = _array(M, "M", (n, 2, 2))
-    w = np.ones(n) if w is None else _array(w, "w", (n,))
-    return _reduce(J, v, M, w)
+    v = _array(v, "v", (n, 2), finite=False)
+    M = _array(M, "M", (n, 2, 2), finite=False)
+    w = np.ones(n) if w is None else _array(w, "w", (n,), finite=False)
+    return _reduce(J, v, M, w, ("J", "v", "M", "w"))
 
 
 def gauss_newton(J, r, w=None):
@@ -151,8 +195,8 @@ def gauss_newton(J, r, w=None):
     The same blocked, deterministic reduction as :func:`accumulate`, with one
     row per node and ``M_i = 1``.
     """
-    J = _array(J, "J", (None, None))
+    J = _array(J, "J", (None, None), finite=False)
     n = len(J)
-    r = _array(r, "r", (n,))
-    w = np.ones(n) if w is None else _array(w, "w", (n,))
-    return _reduce(J[:, None, :], r[:, None], np.ones((n, 1, 1)), w)
+    r = _array(r, "r", (n,), finite=False)
+    w = np.ones(n) if w is None else _array(w, "w", (n,), finite=False)
+    return _reduce(J[:, None, :], r[:, None], np.ones((n, 1, 1)), w, ("J", "r", None, "w"))

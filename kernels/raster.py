@@ -11,6 +11,7 @@ Conventions: pixel centres at integer coordinates, ``x`` = column, ``y`` = row
 (OpenCV), ``depth`` = camera-frame ``z`` (positive in front of the camera).
 """
 
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -124,12 +125,6 @@ def _cut(xa: ti.f32, ya: ti.f32, za: ti.f32, xb: ti.f32, yb: ti.f32, zb: ti.f32,
 
 
 @ti.kernel
-def _fill(keys: ti.types.ndarray(dtype=ti.i64, ndim=2)):
-    for i, j in keys:
-        keys[i, j] = _empty_key()
-
-
-@ti.kernel
 def _raster(xy: ti.types.ndarray(dtype=ti.f32, ndim=2), z: ti.types.ndarray(dtype=ti.f32, ndim=1),
             tri: ti.types.ndarray(dtype=ti.i32, ndim=2), near: ti.f32,
             keys: ti.types.ndarray(dtype=ti.i64, ndim=2)):
@@ -165,29 +160,63 @@ def _raster(xy: ti.types.ndarray(dtype=ti.f32, ndim=2), z: ti.types.ndarray(dtyp
 
 
 @ti.kernel
-def _resolve(keys: ti.types.ndarray(dtype=ti.i64, ndim=2), y0: ti.i32, y1: ti.i32, x0: ti.i32,
-             x1: ti.i32, depth: ti.types.ndarray(dtype=ti.f32, ndim=2),
-             tid: ti.types.ndarray(dtype=ti.i32, ndim=2)):
-    """Decode rows [y0, y1), columns [x0, x1) of the keys and clear them for the next call."""
-    for k in range((y1 - y0) * (x1 - x0)):
-        i, j = y0 + k // (x1 - x0), x0 + k % (x1 - x0)
-        key = keys[i, j]
-        depth[i, j] = ti.bit_cast(ti.cast(key >> 32, ti.i32), ti.f32)
-        tid[i, j] = ti.cast(key & ((ti.i64(1) << 32) - 1), ti.i32)
-        keys[i, j] = _empty_key()
+def _visible(zbuf: ti.types.ndarray(dtype=ti.f32, ndim=2), xy: ti.types.ndarray(dtype=ti.f64, ndim=2),
+             z: ti.types.ndarray(dtype=ti.f64, ndim=1), scale: ti.f32,
+             out: ti.types.ndarray(dtype=ti.u8, ndim=1)):
+    """Per node: the farthest z-buffer depth of its four surrounding pixel centres
+    (outside the image: +inf) against its own depth; see :func:`visible_nodes`."""
+    height, width = zbuf.shape[0], zbuf.shape[1]
+    inf = ti.math.inf
+    for n in range(z.shape[0]):
+        fx, cx = ti.floor(xy[n, 0]), ti.ceil(xy[n, 0])
+        fy, cy = ti.floor(xy[n, 1]), ti.ceil(xy[n, 1])
+        far = ti.f32(-inf)
+        for a in ti.static(range(2)):
+            for b in ti.static(range(2)):
+                px = fx if a == 0 else cx
+                py = fy if b == 0 else cy
+                d = ti.f32(inf)
+                if px >= 0 and px < width and py >= 0 and py < height:
+                    d = zbuf[ti.cast(py, ti.i32), ti.cast(px, ti.i32)]
+                far = ti.max(far, d)
+        limit = ti.cast(scale * far, ti.f64)
+        out[n] = ti.cast(z[n] > 0.0 and z[n] <= limit, ti.u8)
 
 
-_keys: dict[tuple[int, int], object] = {}
+@ti.kernel
+def _all3(node: ti.types.ndarray(dtype=ti.u8, ndim=1), tri: ti.types.ndarray(dtype=ti.i32, ndim=2),
+          out: ti.types.ndarray(dtype=ti.u8, ndim=1)):
+    for t in range(tri.shape[0]):
+        out[t] = node[tri[t, 0]] & node[tri[t, 1]] & node[tri[t, 2]]
 
 
-def _key_buffer(shape: tuple[int, int]):
-    """The (H, W) key buffer for ``shape``, allocated and cleared once, reused after."""
+_EMPTY = np.int64((0x7F800000 << 32) | 0xFFFFFFFF)
+_keys: dict = {}
+
+
+def _key_buffer(shape: tuple):
+    """The (H, W) int64 key buffer for ``shape``, allocated and cleared once, reused after.
+
+    A numpy array (host memory): the decoding is numpy's, see :func:`rasterize`."""
     if shape not in _keys:
-        runtime.ensure()
-        buf = ti.ndarray(dtype=ti.i64, shape=shape)
-        _fill(buf)
-        _keys[shape] = buf
+        _keys[shape] = np.full(shape, _EMPTY, np.int64)
     return _keys[shape]
+
+
+def _decode(keys: np.ndarray, out_depth: np.ndarray, out_id: np.ndarray) -> None:
+    """Split keys (views of one box) into depth bits and id, then clear them.
+
+    On a little-endian machine an int64 key is the int32 pair (id, depth bits),
+    so decoding is two strided copies rather than a kernel launch (measured:
+    a Taichi kernel over the box cost ~0.2 ms in launch alone, ~1 ms in all)."""
+    if sys.byteorder == "little":
+        pair = keys.view(np.int32).reshape(*keys.shape, 2)
+        out_id[...] = pair[..., 0]
+        out_depth.view(np.int32)[...] = pair[..., 1]
+    else:
+        out_id[...] = (keys & 0xFFFFFFFF).astype(np.int32)
+        out_depth.view(np.int32)[...] = (keys >> 32).astype(np.int32)
+    keys[...] = _EMPTY
 
 
 # --------------------------------------------------------------------------- checks
@@ -296,6 +325,7 @@ def rasterize(xy, depth, triangles, shape, *, near: float = 1e-3) -> Raster:
     xy = _points(xy)
     depth = _depths(depth, len(xy))
     triangles = _triangles(triangles, len(xy))
+    runtime.ensure()
     keys = _key_buffer((height, width))
     out_depth = np.full((height, width), np.inf, np.float32)
     out_id = np.full((height, width), -1, np.int32)
@@ -312,7 +342,7 @@ def rasterize(xy, depth, triangles, shape, *, near: float = 1e-3) -> Raster:
         y0, y1 = int(np.clip(y0, 0, height)), int(np.clip(y1, 0, height))
         x0, x1 = int(np.clip(x0, 0, width)), int(np.clip(x1, 0, width))
         if y1 > y0 and x1 > x0:
-            _resolve(keys, y0, y1, x0, x1, out_depth, out_id)
+            _decode(keys[y0:y1, x0:x1], out_depth[y0:y1, x0:x1], out_id[y0:y1, x0:x1])
     return Raster(out_depth, out_id)
 
 
@@ -351,14 +381,17 @@ def visible_nodes(raster: Raster, xy, depth, *, tol: float = 1e-2) -> np.ndarray
     depth = _depths(depth, len(xy))
     if not tol >= 0:
         raise ValueError(f"tol must be non-negative, got {tol}")
-    height, width = raster.depth.shape
-    xs = np.stack([np.floor(xy[:, 0]), np.ceil(xy[:, 0])], 1)[:, :, None]   # (N, 2, 1)
-    ys = np.stack([np.floor(xy[:, 1]), np.ceil(xy[:, 1])], 1)[:, None, :]   # (N, 1, 2)
-    inside = (xs >= 0) & (xs < width) & (ys >= 0) & (ys < height)
-    zb = raster.depth[np.clip(ys, 0, height - 1).astype(np.intp),
-                      np.clip(xs, 0, width - 1).astype(np.intp)]
-    farthest = np.where(inside, zb, np.inf).reshape(len(xy), 4).max(1)
-    return (depth > 0) & (depth <= (1.0 + tol) * farthest)
+    zbuf = raster.depth
+    if zbuf.dtype != np.float32 or zbuf.ndim != 2:
+        raise ValueError(f"raster.depth must be a float32 (H, W) array, got {zbuf.dtype} {zbuf.shape}")
+    out = np.empty(len(xy), np.uint8)
+    if len(xy):
+        runtime.ensure()
+        # (1 + tol) as float32 and the product in float32, as numpy computes
+        # ``(1.0 + tol) * float32_depth``; the comparison with ``depth`` in float64
+        _visible(np.ascontiguousarray(zbuf), np.ascontiguousarray(xy, np.float64),
+                 np.ascontiguousarray(depth, np.float64), float(np.float32(1.0 + tol)), out)
+    return out.view(bool)
 
 
 def visible_triangles(node_visible, triangles) -> np.ndarray:
@@ -378,7 +411,12 @@ def visible_triangles(node_visible, triangles) -> np.ndarray:
         raise ValueError(f"node_visible must be a bool (N,) array, got {node_visible.dtype} "
                          f"{node_visible.shape}")
     triangles = _triangles(triangles, len(node_visible))
-    return node_visible[triangles].all(axis=1)
+    out = np.empty(len(triangles), np.uint8)
+    if len(triangles):
+        runtime.ensure()
+        _all3(np.ascontiguousarray(node_visible).view(np.uint8),
+              np.ascontiguousarray(triangles, np.int32), out)
+    return out.view(bool)
 
 
 def triangle_pixel_area(raster: Raster, n_triangles: int) -> np.ndarray:

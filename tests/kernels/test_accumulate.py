@@ -68,3 +68,32 @@ def test_gauss_newton_bad_input():
         gauss_newton(np.zeros((3, 2)), np.zeros(4))
     with pytest.raises(ValueError, match="J must have shape"):
         gauss_newton(np.zeros((3, 2, 1)), np.zeros(3))
+
+
+@pytest.mark.parametrize("p", [1, 3, 4, 8, 34])
+def test_symmetric_m_fast_path(p):
+    # symmetric M takes the upper-triangle path; must equal the general sum
+    J, v, M, w = inputs(301, p, seed=p)
+    M = M + M.transpose(0, 2, 1)
+    g, H = accumulate(J, v, M, w)
+    np.testing.assert_allclose(H, np.einsum("n,nkp,nkl,nlq->pq", w, J, M, J), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(g, np.einsum("n,nkp,nk->p", w, J, v), rtol=1e-12, atol=1e-12)
+    assert (H == H.T).all()
+
+
+@pytest.mark.parametrize("which", range(4))
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_single_non_finite_entry_detected(which, bad):
+    args = list(inputs(100, 5, seed=1))
+    for m in (args[2], args[2].transpose(0, 2, 1)):       # general and symmetric M
+        a = [x.copy() for x in args[:2]] + [m.copy() if which != 2 else (m + m.transpose(0, 2, 1)),
+                                            args[3].copy()]
+        a[which].flat[a[which].size // 2] = bad
+        with pytest.raises(ValueError, match=f"{'JvMw'[which]} contains NaN"):
+            accumulate(*a)
+    with pytest.raises(ValueError, match="r contains NaN"):
+        gauss_newton(np.ones((4, 3)), np.array([0, bad, 0, 0]))
+    # and a good call afterwards is unaffected by the reused work buffers
+    g, H = accumulate(*args)
+    np.testing.assert_allclose(H, np.einsum("n,nkp,nkl,nlq->pq", args[3], args[0], args[2], args[0]),
+                               rtol=1e-12, atol=1e-12)
