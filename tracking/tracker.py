@@ -220,6 +220,7 @@ class Tracker:
         return False
 
     def _fit(self, mask, init, fits: list, iterations: int | None = None) -> FitResult:
+        init = np.clip(init, *self.model.limits)  # a previous fit may end a hair past a bound
         res = fit_frame(self.model, self.camera, mask, init, terms=self.config.terms,
                         max_iterations=iterations or self.config.max_iterations)
         fits.append(res)
