@@ -2,8 +2,15 @@
 
 from .body import BodyModel
 from .camera import Camera
+from .fit import FitResult, fit_frame, iou
+from .likelihood import TERMS
+from .optimizer import Evaluation, OptimizeResult, minimize
 from .projection import ModelProjection, project_model
 from .render import draw_model, draw_overlay, render_silhouette
+from .silhouette import SilhouetteExtractor, Subject, extract_silhouette, select_subject
+from .skeleton import skeleton_smoothing, smooth_silhouette
 
-__all__ = ["BodyModel", "Camera", "ModelProjection", "project_model", "draw_model", "draw_overlay",
-           "render_silhouette"]
+__all__ = ["BodyModel", "Camera", "FitResult", "fit_frame", "iou", "TERMS", "Evaluation",
+           "OptimizeResult", "minimize", "ModelProjection", "project_model", "draw_model",
+           "draw_overlay", "render_silhouette", "SilhouetteExtractor", "Subject",
+           "extract_silhouette", "select_subject", "skeleton_smoothing", "smooth_silhouette"]

@@ -152,7 +152,7 @@ class Mesh:
     triangle_part: np.ndarray  # (T,)
 
 
-@dataclass
+@dataclass(eq=False)
 class BodyModel:
     """Articulated superquadric body with a named, bounded parameter vector."""
 
@@ -328,6 +328,23 @@ class BodyModel:
                 q = self.parts[self.part_index[q]].parent
         return A.astype(np.int32)
 
+    def point_jacobians(self, kin: Kinematics, points, point_part, columns) -> np.ndarray:
+        """(S, 3, K) ∂p/∂x of world points rigidly attached to parts, for parameter ``columns``.
+
+        For a few points (the prior's spheres); the mesh nodes' image Jacobians
+        use the same twists in a kernel (:mod:`silpose.engine.projection`).
+        """
+        points = np.asarray(points, dtype=np.float64)
+        column_of = np.full(len(self.param_names), -1)
+        column_of[np.asarray(columns)] = np.arange(len(columns))
+        out = np.zeros((points.shape[0], 3, len(columns)))
+        tw = np.flatnonzero(column_of[kin.twist_param] >= 0)
+        w, v = kin.twists[:3, tw].T, kin.twists[3:, tw].T                   # (T, 3)
+        vel = np.cross(w[None], points[:, None]) + v[None]                  # (S, T, 3)
+        vel *= self.ancestors[np.asarray(point_part)][:, kin.twist_part[tw]][:, :, None]
+        np.add.at(out.transpose(0, 2, 1), (slice(None), column_of[kin.twist_param[tw]]), vel)
+        return out
+
     # ------------------------------------------------------------------ geometry
     def local_nodes(self, params) -> np.ndarray:
         """(parts, M, 3) superquadric nodes D_p(x_d, u_i) of every part in its own frame."""
@@ -424,3 +441,28 @@ class BodyModel:
         except json.JSONDecodeError as exc:
             raise ValueError(f"pose file {path} is not valid JSON ({exc.msg}, line {exc.lineno})") from None
         return self.from_json_dict(data, base)
+
+
+def another_body(seed: int, *, rings: int = 24, segments: int = 36) -> tuple["BodyModel", np.ndarray]:
+    """A different person for synthetic targets: a finer mesh, perturbed shape and proportions.
+
+    Widths (a1, a3) change by 10–15 % either way, lengths (a2) by up to 5 %,
+    superquadric exponents by up to ±0.1 and the proportions by up to 5 %.
+    Returns the model and its rest pose (feet on the floor). Fitting such
+    targets with the default model avoids the "inverse crime" of fitting a
+    model to its own renderings.
+    """
+    rng = np.random.default_rng([seed, 1])
+    model = BodyModel.default(rings=rings, segments=segments)
+    x = model.rest_pose()
+    shape = x[model.shape_slice].reshape(-1, 9).copy()
+    n = len(shape)
+    shape[:, [0, 2]] *= 1 + rng.choice([-1.0, 1.0], (n, 2)) * rng.uniform(0.10, 0.15, (n, 2))
+    shape[:, 1] *= 1 + rng.uniform(-0.05, 0.05, n)
+    shape[:, 3:5] += rng.uniform(-0.1, 0.1, (n, 2))
+    x[model.shape_slice] = np.clip(shape, sq.SHAPE_LOWER, sq.SHAPE_UPPER).ravel()
+    props = model.proportion_slice
+    x[props] *= 1 + rng.uniform(-0.05, 0.05, props.stop - props.start)
+    x = model.check(x, clip=True)
+    x[model.index["root_ty"]] -= model.mesh(x).vertices[:, 1].min()
+    return model, x

@@ -237,6 +237,30 @@ def _free(x, g, lower, upper) -> np.ndarray:
     return ~(((x <= lower) & (g > 0)) | ((x >= upper) & (g < 0)))
 
 
+def _bounded_step(H, G, w, lam, x, free, lower, upper) -> np.ndarray:
+    """δ solving ``(H + λW) δ = −g`` on the free parameters, kept in the box.
+
+    Parameters that the step would push through a bound are held at it and the
+    others re-solved, ``(H_mm + λW_m) δ_m = −(g_m + H_mb δ_b)``, up to three
+    times; what still overshoots is then clipped. Raises ``LinAlgError`` when
+    the damped system is not positive definite.
+    """
+    move = free.copy()
+    d = np.zeros_like(x)
+    for _ in range(3):
+        held = ~move
+        rhs = -(G[move] + H[np.ix_(move, held)] @ d[held])
+        chol = np.linalg.cholesky(H[np.ix_(move, move)] + np.diag(lam * w[move]))
+        d[move] = np.linalg.solve(chol.T, np.linalg.solve(chol, rhs))
+        target = np.clip(x + d, lower, upper)
+        hit = move & (target != x + d)
+        d = target - x
+        if not hit.any():
+            break
+        move &= ~hit
+    return d
+
+
 def _step(ev: Evaluation, x, free, lower, upper, lam, scaling, lam_max, xtol):
     """Solve ``(H + λW) δ = −g`` on the free parameters and project ``x + δ`` into the box.
 
@@ -246,28 +270,22 @@ def _step(ev: Evaluation, x, free, lower, upper, lam, scaling, lam_max, xtol):
     gradient, which always descends). Returns ``(trial, predicted, λ, None)``,
     or ``(None, None, λ, stop)`` with ``stop`` ``"xtol"`` or ``"lam_max"``.
     """
-    h = ev.hessian[np.ix_(free, free)]
-    g = ev.gradient[free]
-    diag = np.diag(h)
-    mean = np.mean(np.abs(diag))
+    H, G = ev.hessian, ev.gradient
+    diag = np.diag(H)
+    mean = np.mean(np.abs(diag[free])) if free.any() else 1.0
     mean = mean if mean > 0 else 1.0
-    w = np.maximum(diag, _W_FLOOR * mean) if scaling == "diag" else np.full(diag.shape, mean)
+    w = np.maximum(diag, _W_FLOOR * mean) if scaling == "diag" else np.full(x.shape, mean)
     xnorm = np.linalg.norm(x)
     while lam <= lam_max:
         try:
-            chol = np.linalg.cholesky(h + np.diag(lam * w))
+            d = _bounded_step(H, G, w, lam, x, free, lower, upper)
         except np.linalg.LinAlgError:
             lam *= 10.0
             continue
-        step = np.linalg.solve(chol.T, np.linalg.solve(chol, -g))
-        if np.linalg.norm(step) <= xtol * (xtol + xnorm):
+        if np.linalg.norm(d) <= xtol * (xtol + xnorm):
             return None, None, lam, "xtol"
-        trial = x.copy()
-        trial[free] += step
-        np.clip(trial, lower, upper, out=trial)
-        d = trial - x
-        predicted = -(ev.gradient @ d + 0.5 * d @ ev.hessian @ d)
+        predicted = -(G @ d + 0.5 * d @ H @ d)
         if predicted > 0:
-            return trial, predicted, lam, None
+            return x + d, predicted, lam, None
         lam *= 10.0
     return None, None, lam, "lam_max"

@@ -1,0 +1,159 @@
+"""``fit_frame``: the model fitted to one frame's silhouettes (paper sections 3–4).
+
+The energy is f(x) = Σ_views Σ_terms e_term + f_p(x) (eq. 1 and section 3),
+minimised over the estimated parameters by the bound-constrained trust-region
+Levenberg–Marquardt of :mod:`optimizer`. Each silhouette's distance field is
+built once; every evaluation renders the model into the z-buffer, finds the
+visible nodes and triangles and sums the terms' gradients and Hessians.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import likelihood as lk
+from .body import BodyModel
+from .camera import Camera
+from .optimizer import Evaluation, minimize
+from .prior import non_penetration, reference_pull
+from .render import render_silhouette
+
+
+@dataclass
+class FitResult:
+    params: np.ndarray
+    energy: float
+    terms: dict
+    iterations: int
+    converged: bool
+    status: str
+    lam: float = float("nan")
+    iou: float = float("nan")
+    history: list = field(default_factory=list)
+    timings: dict = field(default_factory=dict)
+
+
+def _views(camera, silhouette):
+    cams = list(camera) if isinstance(camera, (list, tuple)) else [camera]
+    sils = list(silhouette) if isinstance(silhouette, (list, tuple)) else [silhouette]
+    if len(cams) != len(sils):
+        raise ValueError(f"got {len(cams)} cameras but {len(sils)} silhouettes")
+    if not cams:
+        raise ValueError("fit_frame needs at least one view")
+    return cams, sils
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    union = np.logical_or(a, b).sum()
+    return float(np.logical_and(a, b).sum() / union) if union else 1.0
+
+
+def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attraction"), *,
+              sigma: dict | None = None, columns=None, max_iterations: int = 30,
+              penetration: bool = True, reference=None, area_second_order: bool = False,
+              scaling: str = "diag", lam0: float = 1e-3, ftol: float = 1e-4, xtol: float = 1e-5,
+              gtol: float = 1e-6, callback=None) -> FitResult:
+    """Fit ``model`` to the silhouette(s) from ``init``.
+
+    Parameters
+    ----------
+    model : BodyModel
+    camera : Camera or list of Camera
+        One camera, or the calibrated cameras of one scene; the terms sum over views.
+    silhouette : bool (H, W) or list of them
+        Target silhouettes, one per camera, each of that camera's size.
+    init : (P,) float
+        Start; clipped into the limits with a warning if outside.
+    terms : sequence of str
+        Likelihood terms of :data:`likelihood.TERMS`; the paper's pair by default.
+    sigma : dict, optional
+        σ per term (overrides :data:`likelihood.SIGMA`).
+    columns : int array, optional
+        Indices of the estimated parameters (default ``model.estimated``).
+    penetration : bool
+        Add the non-penetration prior.
+    reference : (P,) float, optional
+        Adds a weak pull towards this pose (e.g. the prediction).
+    area_second_order : bool
+        Add eq. 8's second-order part to the area Hessian.
+    scaling, lam0, ftol, xtol, gtol
+        Passed to :func:`optimizer.minimize`. The energy is piecewise constant
+        at the pixel scale (the z-buffer's area), so the tolerances are loose:
+        a relative decrease below ``ftol`` ends the fit.
+
+    Returns
+    -------
+    FitResult
+        ``status`` says why it stopped, or what was wrong with the frame (an
+        empty silhouette gives ``converged=False`` and the start unchanged).
+    """
+    t_start = time.perf_counter()
+    terms = lk.check_terms(terms)
+    cams, sils = _views(camera, silhouette)
+    observations = [lk.Observation(c, s) for c, s in zip(cams, sils)]
+    x0 = np.asarray(init, dtype=np.float64)
+    if x0.shape != (len(model.param_names),):
+        raise ValueError(f"init must have shape ({len(model.param_names)},), got {x0.shape}")
+    if not np.all(np.isfinite(x0)):
+        raise ValueError("init has NaN or infinite parameters")
+    lo, hi = model.limits
+    outside = np.flatnonzero((x0 < lo) | (x0 > hi))
+    if outside.size:
+        warnings.warn("init outside the joint limits, clipped: "
+                      + ", ".join(model.param_names[i] for i in outside[:6]), stacklevel=2)
+        x0 = np.clip(x0, lo, hi)
+    cols = np.flatnonzero(model.estimated) if columns is None else np.asarray(columns, dtype=int)
+    if any(o.area == 0 for o in observations):
+        return FitResult(x0, float("nan"), {}, 0, False, "empty silhouette: nothing to fit")
+    sig = {**lk.SIGMA, **(sigma or {})}
+    t_fields = time.perf_counter()
+    if "attraction" in terms:
+        for o in observations:
+            o.distance  # noqa: B018  (built once per frame, reused by every evaluation)
+    t_fields = time.perf_counter() - t_fields
+
+    def full(xe):
+        x = x0.copy()
+        x[cols] = xe
+        return x
+
+    def evaluate(xe) -> Evaluation:
+        x = full(xe)
+        k = cols.size
+        energy, g, H, parts = 0.0, np.zeros(k), np.zeros((k, k)), {}
+        contributions = []
+        for cam, obs in zip(cams, observations):
+            view = lk.view_model(model, x, cam, cols)
+            for name in terms:
+                if name == "area":
+                    contributions.append((name, lk.area(view, obs, sig[name], second_order=area_second_order)))
+                else:
+                    contributions.append((name, lk.TERMS[name](view, obs, sig[name])))
+        if penetration:
+            contributions.append(("penetration", non_penetration(model, x, model.kinematics(x), cols)))
+        if reference is not None:
+            contributions.append(("reference", reference_pull(x, reference, cols)))
+        for name, term in contributions:
+            energy += term.energy
+            g += term.gradient
+            H += term.hessian
+            parts[name] = parts.get(name, 0.0) + term.energy
+        return Evaluation(energy, g, H, parts)
+
+    t_opt = time.perf_counter()
+    res = minimize(evaluate, x0[cols], lo[cols], hi[cols], max_iterations=max_iterations,
+                   lam0=lam0, scaling=scaling, ftol=ftol, xtol=xtol, gtol=gtol,
+                   names=[model.param_names[c] for c in cols],
+                   callback=callback)
+    t_opt = time.perf_counter() - t_opt
+    x = full(res.x)
+    score = float(np.mean([iou(render_silhouette(model, x, c), s) for c, s in zip(cams, sils)]))
+    timings = {"fields_ms": 1e3 * t_fields, "optimize_ms": 1e3 * t_opt,
+               "evaluations": len(res.history) + 1,
+               "total_ms": 1e3 * (time.perf_counter() - t_start)}
+    return FitResult(x, res.energy, dict(res.evaluation.terms), res.iterations, res.converged,
+                     res.status, res.lam, score, res.history, timings)

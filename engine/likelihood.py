@@ -1,0 +1,296 @@
+"""Silhouette likelihood terms (paper section 4) with their gradients and Hessians.
+
+Every term is a function ``term(view, obs, sigma) -> Term`` of
+
+* an :class:`Observation`: one camera's silhouette and the fields built from it
+  once per frame (its area, its fast-marching distance field D, ...), and
+* a :class:`ModelView`: the model seen by that camera at the current parameters
+  (node image points r_i and Jacobians J_i, the z-buffer, node and triangle
+  visibility),
+
+and returns its energy with the gradient and (Gauss–Newton) Hessian over the
+estimated parameters. Each term is scaled by ``1/(2σ²)`` with its own σ.
+
+Terms (``TERMS``):
+
+``area``
+    eq. 2–8: the visible triangles' area S_a against the silhouette area S_g.
+``attraction``
+    eq. 9–13: D sampled at the visible nodes.
+``inside``
+    Deutscher, Blake & Reid (CVPR 2000), the baseline the paper argues
+    against: how much of the model lies inside the silhouette, Σ (1 − S̃(r_i))²
+    with S̃ the silhouette blurred for continuity. It never asks that the
+    silhouette be explained.
+``explanation``
+    ours, beyond the paper: every silhouette pixel that the model does not
+    cover is pulled to by its nearest visible model node, so the silhouette is
+    explained point by point, not only by its total area.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import cv2
+import numpy as np
+
+from silpose.kernels import (Raster, accumulate, distance_transform, march, rasterize, sample_field,
+                             signed_area, visible_nodes, visible_triangles)
+
+from .body import BodyModel
+from .camera import Camera
+from .projection import ModelProjection, project_model
+
+#: Default σ of each term: area relative to S_g; attraction and explanation in
+#: pixels; inside in silhouette units (0..1).
+SIGMA = {"area": 0.05, "attraction": 1.0, "inside": 0.3, "explanation": 2.0}
+
+#: Exponent of D in the attraction term (1: the paper's eq. 10).
+ATTRACTION_POWER = 2
+
+#: Front faces (counter-clockwise seen from outside) project clockwise in an
+#: image with y down, so eq. 2's shoelace is negative for them; this flips it.
+FRONT = -1.0
+
+_BLUR_PX = 2.0
+
+
+@dataclass(frozen=True)
+class Term:
+    energy: float
+    gradient: np.ndarray
+    hessian: np.ndarray
+
+    @staticmethod
+    def zero(k: int) -> "Term":
+        return Term(0.0, np.zeros(k), np.zeros((k, k)))
+
+
+class Observation:
+    """One view's silhouette and what the terms sample on it, computed once per frame."""
+
+    def __init__(self, camera: Camera, silhouette):
+        mask = np.asarray(silhouette)
+        if mask.dtype != bool:
+            raise ValueError(f"silhouette must be a bool mask, got dtype {mask.dtype}")
+        if mask.shape != camera.shape:
+            raise ValueError(f"silhouette is {mask.shape[1::-1] if mask.ndim == 2 else mask.shape} "
+                             f"(W, H) but the camera is {camera.width}x{camera.height}")
+        self.camera = camera
+        self.silhouette = mask
+        self.area = float(mask.sum())
+
+    @cached_property
+    def distance(self) -> np.ndarray:
+        """D of eq. 10–11: 0 on the silhouette, the fast-marching distance to it elsewhere."""
+        return distance_transform(self.silhouette)
+
+    @cached_property
+    def outside(self) -> np.ndarray:
+        """1 − S̃: the silhouette's complement, blurred so that Deutscher's term has a gradient."""
+        s = cv2.GaussianBlur(self.silhouette.astype(np.float32), (0, 0), _BLUR_PX)
+        return 1.0 - s
+
+    @cached_property
+    def pixels(self) -> np.ndarray:
+        """(M, 2) x, y of the silhouette's pixels."""
+        ys, xs = np.nonzero(self.silhouette)
+        return np.stack([xs, ys], 1)
+
+
+@dataclass
+class ModelView:
+    """The model seen by one camera at one parameter vector."""
+
+    projection: ModelProjection
+    raster: Raster
+    node_visible: np.ndarray
+    triangle_visible: np.ndarray
+    triangles: np.ndarray
+    n_columns: int = field(init=False)
+
+    def __post_init__(self):
+        self.n_columns = self.projection.columns.size
+
+    @property
+    def J(self) -> np.ndarray:
+        return self.projection.jacobian
+
+
+def view_model(model: BodyModel, params, camera: Camera, columns=None) -> ModelView:
+    """Project, rasterise and find what is visible (paper 4.1: frame and z buffers)."""
+    proj = project_model(model, params, camera, columns=columns)
+    raster = rasterize(proj.xy, proj.depth, model.triangles, camera.shape, near=camera.near)
+    vis = visible_nodes(raster, proj.xy, proj.depth) & proj.in_front
+    return ModelView(proj, raster, vis, visible_triangles(vis, model.triangles), model.triangles)
+
+
+def _scale(sigma: float) -> float:
+    return 1.0 / (2.0 * sigma * sigma)
+
+
+# ----------------------------------------------------------------------------- area
+def model_area(view: ModelView) -> float:
+    """S_a of eq. 2: the summed area of the visible triangles, in pixels."""
+    tris = view.triangles[view.triangle_visible]
+    return FRONT * float(signed_area(view.projection.xy, tris).sum())
+
+
+def area_gradient(view: ModelView) -> np.ndarray:
+    """dS_a/dx, eq. 5–6: each visible triangle's shoelace derivative through its vertices' J_i."""
+    tris = view.triangles[view.triangle_visible]
+    xy = view.projection.xy
+    p = xy[tris]                                               # (T, 3, 2)
+    x, y = p[..., 0], p[..., 1]
+    d = np.empty_like(p)
+    d[..., 0] = 0.5 * (np.roll(y, -1, 1) - np.roll(y, -2, 1))  # ∂S_t/∂x_i
+    d[..., 1] = 0.5 * (np.roll(x, -2, 1) - np.roll(x, -1, 1))  # ∂S_t/∂y_i
+    idx, d = tris.ravel(), d.reshape(-1, 2)
+    per_node = np.stack([np.bincount(idx, d[:, 0], len(xy)), np.bincount(idx, d[:, 1], len(xy))], 1)
+    used = np.flatnonzero(np.any(per_node != 0, axis=1))
+    return FRONT * np.einsum("nrk,nr->k", view.J[used], per_node[used])
+
+
+def area_second_order(view: ModelView) -> np.ndarray:
+    """Σ_t ∂²S_t/∂x² of eq. 8 (through the J_i only; the shoelace is bilinear in x and y)."""
+    tris = view.triangles[view.triangle_visible]
+    Jt = view.J[tris]                                          # (T, 3, 2, K)
+    Jx, Jy = Jt[:, :, 0], Jt[:, :, 1]
+    Cy = np.roll(Jy, -1, 1) - np.roll(Jy, -2, 1)
+    k = view.n_columns
+    A = Jx.reshape(-1, k).T @ Cy.reshape(-1, k)
+    return FRONT * 0.5 * (A + A.T)
+
+
+def area(view: ModelView, obs: Observation, sigma: float, *, measure: str = "pixels",
+         second_order: bool = False) -> Term:
+    """e_a = (1/2σ²) ((S_a − S_g)/S_g)², eq. 3, with g of eq. 4–6 and H of eq. 7 (+ eq. 8).
+
+    The mismatch is relative to S_g so that σ means the same at any image
+    size (σ = 0.05: a 5 % mismatch costs ½). The Gauss–Newton Hessian is the
+    outer product of the total area gradient (eq. 7 written for the sum).
+
+    ``measure`` says how S_a is valued. ``"triangles"`` is eq. 2: the visible
+    triangles' summed area, smooth in x between visibility changes but biased
+    low, since the all-vertices-visible rule drops every triangle cut by an
+    occlusion boundary (about −4 % on the default body), which moves the
+    minimum off the true pose. ``"pixels"`` (default) takes the value from
+    the z-buffer's pixel count, the same measure as S_g and exact under
+    occlusion; it is piecewise constant (1-pixel steps), so the gradient and
+    Hessian stay those of eq. 4–7.
+    """
+    if measure == "pixels":
+        s_a = float(view.raster.mask.sum())
+    elif measure == "triangles":
+        s_a = model_area(view)
+    else:
+        raise ValueError(f"area measure must be 'pixels' or 'triangles', got {measure!r}")
+    w = _scale(sigma) / obs.area**2
+    r = s_a - obs.area
+    dS = area_gradient(view)
+    H = 2 * w * np.outer(dS, dS)
+    if second_order:
+        H += 2 * w * r * area_second_order(view)
+    return Term(w * r * r, 2 * w * r * dS, H)
+
+
+# ----------------------------------------------------------------------------- attraction
+def _psd(M: np.ndarray) -> np.ndarray:
+    """Per-point 2×2 symmetric matrices with negative eigenvalues clamped to 0."""
+    a, b, c = M[:, 0, 0], 0.5 * (M[:, 0, 1] + M[:, 1, 0]), M[:, 1, 1]
+    mean, diff = 0.5 * (a + c), np.hypot(0.5 * (a - c), b)
+    l1, l2 = mean + diff, mean - diff
+    theta = 0.5 * np.arctan2(2 * b, a - c)
+    u = np.stack([np.cos(theta), np.sin(theta)], 1)
+    v = np.stack([-np.sin(theta), np.cos(theta)], 1)
+    return (np.maximum(l1, 0)[:, None, None] * u[:, :, None] * u[:, None, :]
+            + np.maximum(l2, 0)[:, None, None] * v[:, :, None] * v[:, None, :])
+
+
+def attraction(view: ModelView, obs: Observation, sigma: float, *, power: int = ATTRACTION_POWER) -> Term:
+    """e_s = (1/2σ²) (1/N) Σ_i D(r_i)^p, eq. 9–10, with g of eq. 12 and H of eq. 13.
+
+    ``power=1`` is the paper's e_si = D(r_i); ``power=2`` squares it, whose
+    Hessian Jᵀ(2∇D∇Dᵀ + 2D∇²D)J has Gauss–Newton curvature along every
+    node's pull and converges in far fewer steps (see the basin study). The
+    sum runs over all N nodes in front of the camera, as eq. 9 writes it, not
+    only the visible ones of eq. 12–13: an occluded node must project inside
+    the silhouette too, and leaving visibility out keeps the energy continuous
+    in x. Divided by N so that σ does not depend on the mesh resolution.
+    ∂²D/∂r² comes from the sampler's C¹ bicubic; its negative curvature
+    (along ridges of D) is clamped so that H stays positive semi-definite.
+    """
+    nodes = np.flatnonzero(view.projection.in_front)
+    if nodes.size == 0:
+        return Term.zero(view.n_columns)
+    w = _scale(sigma) / view.projection.in_front.size
+    value, grad, hess = sample_field(obs.distance, view.projection.xy[nodes])
+    J = view.J[nodes]
+    if power == 1:
+        g, H = accumulate(J, grad, _psd(hess))
+        return Term(w * float(value.sum()), w * g, w * H)
+    if power != 2:
+        raise ValueError(f"attraction power must be 1 or 2, got {power}")
+    M = 2 * grad[:, :, None] * grad[:, None, :]
+    g, H = accumulate(J, 2 * value[:, None] * grad, M)
+    return Term(w * float((value**2).sum()), w * g, w * H)
+
+
+# ----------------------------------------------------------------------------- inside
+def inside(view: ModelView, obs: Observation, sigma: float) -> Term:
+    """Deutscher et al. 2000: (1/2σ²) (1/N) Σ_i (1 − S̃(r_i))² over the nodes, Gauss–Newton H."""
+    nodes = np.flatnonzero(view.projection.in_front)
+    if nodes.size == 0:
+        return Term.zero(view.n_columns)
+    w = _scale(sigma) / view.projection.in_front.size
+    value, grad, _ = sample_field(obs.outside, view.projection.xy[nodes])
+    g, H = accumulate(view.J[nodes], grad * value[:, None], grad[:, :, None] * grad[:, None, :])
+    return Term(w * float((value**2).sum()), 2 * w * g, 2 * w * H)
+
+
+# ----------------------------------------------------------------------------- explanation
+def explanation(view: ModelView, obs: Observation, sigma: float, *, max_pixels: int = 4000) -> Term:
+    """Ours: (1/2σ²) (1/S_g) Σ_b |r_n(b) − b|² over silhouette pixels b the model misses.
+
+    n(b) is the model node nearest to b, found by fast marching from the
+    nodes' pixels (the distance field of the projected model, carrying the
+    node id), inside the box that holds both. The gradient moves the model's
+    boundary towards the unexplained silhouette; Gauss–Newton H = Σ J_nᵀ J_n.
+    At most ``max_pixels`` pixels are used (a regular subsample, reweighted).
+    """
+    k = view.n_columns
+    px = obs.pixels
+    missed = px[~view.raster.mask[px[:, 1], px[:, 0]]]
+    h, w_img = obs.silhouette.shape
+    nodes = np.flatnonzero(view.projection.in_front)
+    cell = np.round(view.projection.xy[nodes]).astype(np.int64)
+    on_image = (cell[:, 0] >= 0) & (cell[:, 0] < w_img) & (cell[:, 1] >= 0) & (cell[:, 1] < h)
+    nodes, cell = nodes[on_image], cell[on_image]
+    if missed.size == 0 or nodes.size == 0:
+        return Term.zero(k)
+    stride = max(1, int(np.ceil(len(missed) / max_pixels)))
+    missed = missed[::stride]
+    lo = np.minimum(missed.min(0), cell.min(0))
+    hi = np.maximum(missed.max(0), cell.max(0)) + 1
+    node_at = np.full((hi[1] - lo[1], hi[0] - lo[0]), -1, np.int64)
+    node_at[cell[:, 1] - lo[1], cell[:, 0] - lo[0]] = nodes
+    front = march(node_at >= 0)
+    node = node_at.ravel()[front.nearest[missed[:, 1] - lo[1], missed[:, 0] - lo[0]]]
+    r = view.projection.xy[node] - missed                         # (M, 2) residual vectors
+    eye = np.broadcast_to(np.eye(2), (len(node), 2, 2))
+    g, H = accumulate(view.J[node], r, eye)
+    w = _scale(sigma) * stride / obs.area
+    return Term(w * float((r**2).sum()), 2 * w * g, 2 * w * H)
+
+
+TERMS = {"area": area, "attraction": attraction, "inside": inside, "explanation": explanation}
+
+
+def check_terms(terms) -> tuple[str, ...]:
+    terms = (terms,) if isinstance(terms, str) else tuple(terms)
+    unknown = [t for t in terms if t not in TERMS]
+    if unknown or not terms:
+        raise ValueError(f"unknown likelihood term(s) {unknown or terms}; choose from {sorted(TERMS)}")
+    return terms

@@ -1,0 +1,85 @@
+"""The prior f_p of paper section 3: non-penetration of body parts, and a pull to a reference pose.
+
+Joint limits, the prior's third part, are hard bounds of the optimiser.
+
+Non-penetration uses a sphere tree: each part is covered by a few spheres on
+a grid in its local x–y plane, each of radius 0.8 × the part's smaller
+cross-section semi-axis at its height (tapering included), so that parts may
+touch and press a little but not pass through each other. For every pair of
+spheres on parts that are not joined to each other, the penetration depth
+d = r_a + r_b − |c_a − c_b| > 0 costs (1/2σ²) d². Bending is ignored.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from .body import BodyModel, Kinematics
+from .likelihood import Term
+
+SIGMA_PENETRATION = 0.03  # metres
+_SHRINK = 0.8
+SIGMA_REFERENCE = 0.5     # radians / metres
+
+
+@lru_cache(maxsize=8)
+def _tree(model: BodyModel, shape_bytes: bytes):
+    shapes = np.frombuffer(shape_bytes).reshape(-1, 9)
+    centres, radii, owner = [], [], []
+    for i, (part, s) in enumerate(zip(model.parts, shapes)):
+        a1, a2, a3, _, _, tx, tz = s[:7]
+        r0 = _SHRINK * min(a1, a3)
+        nx = int(np.clip(np.round(a1 / min(a1, a3)), 1, 3))
+        ny = int(np.clip(np.round(a2 / r0), 1, 4))
+        ys = np.linspace(-(a2 - r0), a2 - r0, ny) if ny > 1 and a2 > r0 else np.zeros(1)
+        for y in ys:
+            w1, w3 = a1 * (1 + tx * y / a2), a3 * (1 + tz * y / a2)
+            r = _SHRINK * min(w1, w3)
+            xs = np.linspace(-(w1 - r), w1 - r, nx) if nx > 1 and w1 > r else np.zeros(1)
+            for x in xs:
+                centres.append(np.array(part.center) + (x, y, 0.0))
+                radii.append(r)
+                owner.append(i)
+    owner = np.array(owner)
+    joined = np.eye(len(model.parts), dtype=bool)
+    for i, part in enumerate(model.parts):
+        if part.parent is not None:
+            joined[i, model.part_index[part.parent]] = joined[model.part_index[part.parent], i] = True
+    a, b = np.triu_indices(len(owner), 1)
+    keep = ~joined[owner[a], owner[b]]
+    return np.array(centres), np.array(radii), owner, a[keep], b[keep]
+
+
+def sphere_tree(model: BodyModel, params):
+    """(local centres (S, 3), radii (S,), part of each sphere, pair indices a, b)."""
+    x = np.asarray(params, dtype=np.float64)
+    return _tree(model, x[model.shape_slice].tobytes())
+
+
+def non_penetration(model: BodyModel, params, kin: Kinematics, columns, sigma=SIGMA_PENETRATION) -> Term:
+    """(1/2σ²) Σ max(0, r_a + r_b − |c_a − c_b|)² over sphere pairs of unjoined parts."""
+    columns = np.asarray(columns)
+    local, radii, owner, a, b = sphere_tree(model, params)
+    c = np.einsum("sij,sj->si", kin.rotation[owner], local) + kin.origin[owner]
+    diff = c[a] - c[b]
+    dist = np.linalg.norm(diff, axis=1)
+    depth = radii[a] + radii[b] - dist
+    hit = depth > 0
+    k = columns.size
+    if not hit.any():
+        return Term.zero(k)
+    a, b, depth, u = a[hit], b[hit], depth[hit], diff[hit] / np.maximum(dist[hit], 1e-12)[:, None]
+    dC = model.point_jacobians(kin, c, owner, columns)              # (S, 3, K)
+    dd = -np.einsum("pi,pik->pk", u, dC[a] - dC[b])                 # ∂depth/∂x
+    w = 1.0 / (2 * sigma * sigma)
+    return Term(w * float((depth**2).sum()), 2 * w * dd.T @ depth, 2 * w * dd.T @ dd)
+
+
+def reference_pull(params, reference, columns, sigma=SIGMA_REFERENCE) -> Term:
+    """(1/2σ²) |x − x_ref|² over the estimated parameters: a weak pull to a reference pose."""
+    columns = np.asarray(columns)
+    r = np.asarray(params)[columns] - np.asarray(reference)[columns]
+    w = 1.0 / (2 * sigma * sigma)
+    return Term(w * float(r @ r), 2 * w * r, 2 * w * np.eye(columns.size))

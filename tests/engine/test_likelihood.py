@@ -1,0 +1,148 @@
+import numpy as np
+import pytest
+
+from silpose.engine import BodyModel, Camera, render_silhouette
+from silpose.engine import likelihood as lk
+from silpose.engine.prior import non_penetration, reference_pull
+
+
+@pytest.fixture(scope="module")
+def scene():
+    model = BodyModel.default(rings=10, segments=16)
+    cam = Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=320, height=240)
+    truth = model.pose(l_elbow=0.8, r_shoulder_z=0.9, l_hip_x=0.4, l_knee=0.5, root_ry=0.3)
+    obs = lk.Observation(cam, render_silhouette(model, truth, cam))
+    rng = np.random.default_rng(3)
+    x = truth.copy()
+    x[6:model.n_joint] += np.radians(6) * rng.standard_normal(model.n_joint - 6)
+    x[:3] += (0.03, -0.02, 0.05)
+    return model, cam, obs, model.check(x, clip=True)
+
+
+def _fd_check(model, cam, obs, x, energy, gradient, columns, *, same_state=None, h=1e-6):
+    checked = 0
+    for k, c in enumerate(columns):
+        up, dn = x.copy(), x.copy()
+        up[c] += h
+        dn[c] -= h
+        if same_state is not None and not (same_state(up) and same_state(dn)):
+            continue  # the visibility changed inside the difference: not differentiable there
+        fd = (energy(up) - energy(dn)) / (2 * h)
+        assert gradient[k] == pytest.approx(fd, rel=1e-3, abs=1e-6 * max(1.0, np.abs(gradient).max())), \
+            model.param_names[c]
+        checked += 1
+    return checked
+
+
+def test_attraction_and_inside_gradients_match_finite_differences(scene):
+    model, cam, obs, x = scene
+    cols = np.flatnonzero(model.estimated)
+    for name in ("attraction", "inside"):
+        f = lk.TERMS[name]
+        term = f(lk.view_model(model, x, cam, cols), obs, lk.SIGMA[name])
+        assert term.energy > 0
+        n = _fd_check(model, cam, obs, x, lambda y: f(lk.view_model(model, y, cam, cols), obs, lk.SIGMA[name]).energy,
+                      term.gradient, cols)
+        assert n == cols.size
+
+
+def test_paper_attraction_power_one(scene):
+    model, cam, obs, x = scene
+    cols = np.flatnonzero(model.estimated)
+    term = lk.attraction(lk.view_model(model, x, cam, cols), obs, 1.0, power=1)
+    n = _fd_check(model, cam, obs, x,
+                  lambda y: lk.attraction(lk.view_model(model, y, cam, cols), obs, 1.0, power=1).energy,
+                  term.gradient, cols)
+    assert n == cols.size
+    assert np.all(np.linalg.eigvalsh(term.hessian) > -1e-9)  # clamped ∂²D keeps H PSD
+
+
+def test_area_gradient_matches_eq2_where_visibility_is_fixed(scene):
+    model, cam, obs, x = scene
+    cols = np.flatnonzero(model.estimated)
+    view = lk.view_model(model, x, cam, cols)
+    term = lk.area(view, obs, 0.05, measure="triangles")
+    visible = view.triangle_visible
+
+    def same(y):
+        return np.array_equal(lk.view_model(model, y, cam, cols).triangle_visible, visible)
+
+    n = _fd_check(model, cam, obs, x,
+                  lambda y: lk.area(lk.view_model(model, y, cam, cols), obs, 0.05, measure="triangles").energy,
+                  term.gradient, cols, same_state=same)
+    assert n >= 0.8 * cols.size
+    # Gauss–Newton Hessian of eq. 7: rank one, PSD; eq. 8 adds a symmetric part
+    assert np.linalg.matrix_rank(term.hessian) == 1
+    full = lk.area(view, obs, 0.05, measure="triangles", second_order=True)
+    np.testing.assert_allclose(full.hessian, full.hessian.T)
+    assert not np.allclose(full.hessian, term.hessian)
+
+
+def test_area_measures_agree_with_pixel_count_and_shoelace(scene):
+    model, cam, obs, x = scene
+    view = lk.view_model(model, x, cam)
+    pixels = view.raster.mask.sum()
+    # eq. 2 counts only fully visible triangles: a little below the pixel-exact area
+    assert 0.9 * pixels < lk.model_area(view) < 1.02 * pixels
+    assert lk.area(view, obs, 0.05).energy == pytest.approx(
+        (pixels - obs.area) ** 2 / (2 * 0.05**2 * obs.area**2))
+
+
+def test_explanation_gradient_and_zero_at_truth(scene):
+    model, cam, obs, x = scene
+    cols = np.flatnonzero(model.estimated)
+    view = lk.view_model(model, x, cam, cols)
+    term = lk.explanation(view, obs, 2.0)
+    assert term.energy > 0
+    mask = view.raster.mask
+
+    def same(y):
+        return np.array_equal(lk.view_model(model, y, cam, cols).raster.mask, mask)
+
+    n = _fd_check(model, cam, obs, x, lambda y: lk.explanation(lk.view_model(model, y, cam, cols), obs, 2.0).energy,
+                  term.gradient, cols, same_state=same)
+    assert n >= 0.5 * cols.size
+
+
+def test_terms_vanish_or_are_small_at_the_truth(scene):
+    model, cam, obs, _ = scene
+    truth = model.pose(l_elbow=0.8, r_shoulder_z=0.9, l_hip_x=0.4, l_knee=0.5, root_ry=0.3)
+    view = lk.view_model(model, truth, cam)
+    assert lk.area(view, obs, 0.05).energy == 0.0
+    assert lk.explanation(view, obs, 2.0).energy == 0.0
+    assert lk.attraction(view, obs, 1.0).energy < 0.05  # rim nodes sit up to half a pixel outside
+
+
+def test_penetration_gradient_and_rest_pose_is_free(scene):
+    model, *_ = scene
+    cols = np.flatnonzero(model.estimated)
+    rest = model.rest_pose()
+    assert non_penetration(model, rest, model.kinematics(rest), cols).energy == 0.0
+    # forearm pushed through the torso
+    x = model.pose(l_shoulder_z=0.0, l_elbow=np.radians(90), l_shoulder_y=np.radians(-90))
+    term = non_penetration(model, x, model.kinematics(x), cols)
+    assert term.energy > 0
+    n = _fd_check(model, None, None, x, lambda y: non_penetration(model, y, model.kinematics(y), cols).energy,
+                  term.gradient, cols)
+    assert n == cols.size
+
+
+def test_reference_pull(scene):
+    model, *_ = scene
+    cols = np.flatnonzero(model.estimated)
+    x = model.rest_pose()
+    y = x.copy()
+    y[cols[5]] += 0.2
+    t = reference_pull(y, x, cols, sigma=0.5)
+    assert t.energy == pytest.approx(0.2**2 / (2 * 0.25))
+    assert t.gradient[5] == pytest.approx(0.2 / 0.25)
+
+
+def test_observation_rejects_bad_silhouettes(scene):
+    _, cam, *_ = scene
+    with pytest.raises(ValueError, match="bool"):
+        lk.Observation(cam, np.zeros(cam.shape, np.uint8))
+    with pytest.raises(ValueError, match="camera is 320x240"):
+        lk.Observation(cam, np.zeros((10, 10), bool))
+    with pytest.raises(ValueError, match="unknown likelihood term"):
+        lk.check_terms(("area", "edges"))

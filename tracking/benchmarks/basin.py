@@ -1,0 +1,103 @@
+"""The basin study: the paper's figure 4 as numbers (issue: likelihood and fitting).
+
+Targets are rendered from a *different* body (finer mesh, other shape and
+proportions: no inverse crime), at varied poses, with the noise of
+background subtraction, then smoothed (section 5). Each term set is fitted
+from starts perturbed by increasing joint-angle noise (and translation), and
+scored against the clean target: success (IoU ≥ 0.9), final IoU, mean 2D
+joint error, iterations and time.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from silpose.engine import BodyModel, Camera, fit_frame, iou, render_silhouette, smooth_silhouette
+from silpose.engine.body import another_body
+from silpose.tracking.bench import Row, suite
+from silpose.tracking.benchmarks.shapes import noisy
+
+TERM_SETS = {
+    "attraction only": ("attraction",),
+    "Deutscher (inside)": ("inside",),
+    "area + attraction (paper)": ("area", "attraction"),
+    "+ explanation (ours)": ("area", "attraction", "explanation"),
+}
+
+POSES = [
+    dict(l_elbow=0.8, r_shoulder_z=0.9, l_hip_x=0.4, l_knee=0.5, root_ry=0.3, lumbar_x=0.1),
+    dict(l_shoulder_z=0.6, r_shoulder_z=0.5, r_elbow=1.2, l_hip_z=0.3, r_knee=0.4, root_ry=-0.4),
+    dict(l_shoulder_x=0.8, r_shoulder_x=-0.4, l_elbow=0.5, r_hip_x=0.5, l_hip_x=-0.2, root_ry=0.8),
+    dict(l_shoulder_z=1.4, r_shoulder_z=1.4, l_elbow=0.3, r_elbow=0.3, l_hip_z=0.25, r_hip_z=0.25),
+]
+
+
+def _targets(n_poses: int, camera: Camera):
+    body, rest = another_body(seed=7)
+    out = []
+    for i, pose in enumerate(POSES[:n_poses]):
+        x = body.pose(rest, **pose)
+        clean = render_silhouette(body, x, camera)
+        observed = smooth_silhouette(noisy(clean, seed=i))
+        out.append((x, body.joint_positions(x), clean, observed))
+    return out
+
+
+def _start(model: BodyModel, truth: np.ndarray, deg: float, rng) -> np.ndarray:
+    x = model.rest_pose()
+    x[: model.n_joint] = truth[: model.n_joint]
+    x[6: model.n_joint] += np.radians(deg) * rng.standard_normal(model.n_joint - 6)
+    x[:3] += rng.normal(0, 0.01 * deg / 5, 3)  # 1 cm of root translation per 5°
+    return model.check(x, clip=True)
+
+
+def study(*, levels=(5, 10, 20, 30), n_poses=4, seeds=2, max_iterations=30, terms=TERM_SETS):
+    """Run the study; returns one dict per (term set, noise level)."""
+    camera = Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=640, height=480)
+    model = BodyModel.default()
+    targets = _targets(n_poses, camera)
+    results = []
+    for label, term_set in terms.items():
+        for deg in levels:
+            rows = []
+            for p, (truth, joints, clean, observed) in enumerate(targets):
+                for seed in range(seeds):
+                    init = _start(model, truth, deg, np.random.default_rng([p, seed, int(deg)]))
+                    t = time.perf_counter()
+                    res = fit_frame(model, camera, observed, init, terms=term_set,
+                                    max_iterations=max_iterations)
+                    ms = 1e3 * (time.perf_counter() - t)
+                    score = iou(render_silhouette(model, res.params, camera), clean)
+                    err = np.linalg.norm(camera.project(joints).xy
+                                         - camera.project(model.joint_positions(res.params)).xy, axis=1)
+                    rows.append((score, err.mean(), res.iterations, ms))
+            a = np.array(rows)
+            results.append({"terms": label, "noise_deg": deg, "runs": len(a),
+                            "success": float((a[:, 0] >= 0.9).mean()), "iou": float(a[:, 0].mean()),
+                            "joint_px": float(a[:, 1].mean()), "iterations": float(a[:, 2].mean()),
+                            "ms": float(np.median(a[:, 3]))})
+    return results
+
+
+def markdown(results) -> str:
+    """The study as a markdown table."""
+    lines = ["| terms | start noise | success (IoU ≥ 0.9) | final IoU | 2D joint error (px) | iterations | ms / fit |",
+             "|---|---|---|---|---|---|---|"]
+    for r in results:
+        lines.append(f"| {r['terms']} | {r['noise_deg']}° | {100 * r['success']:.0f} % | {r['iou']:.3f} | "
+                     f"{r['joint_px']:.1f} | {r['iterations']:.1f} | {r['ms']:.0f} |")
+    return "\n".join(lines)
+
+
+@suite("basin")
+def basin(quick: bool):
+    kw = dict(levels=(5, 20), n_poses=1, seeds=1, max_iterations=15) if quick else {}
+    out = []
+    for r in study(**kw):
+        out.append(Row("basin", f"fit from {r['noise_deg']}° noise", r["terms"], f"{r['runs']} fits, 640x480",
+                       median_ms=r["ms"], repeats=r["runs"],
+                       accuracy={"success": r["success"], "iou": round(r["iou"], 4),
+                                 "joint_px": round(r["joint_px"], 2), "iterations": r["iterations"]}))
+    return out
