@@ -19,7 +19,7 @@ from . import likelihood as lk
 from .body import BodyModel
 from .camera import Camera
 from .optimizer import Evaluation, minimize
-from .prior import non_penetration, reference_pull
+from .prior import SIGMA_REFERENCE, non_penetration, reference_pull, rest_prior
 from .render import render_silhouette
 
 
@@ -54,7 +54,8 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
 
 def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attraction"), *,
               sigma: dict | None = None, columns=None, max_iterations: int = 30,
-              penetration: bool = True, reference=None, area_second_order: bool = False,
+              penetration: bool = True, reference=None, reference_sigma: float = SIGMA_REFERENCE,
+              rest: bool = False, area_second_order: bool = False,
               scaling: str = "diag", lam0: float = 1e-3, ftol: float = 1e-4, xtol: float = 1e-5,
               gtol: float = 1e-6, callback=None) -> FitResult:
     """Fit ``model`` to the silhouette(s) from ``init``.
@@ -77,7 +78,9 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
     penetration : bool
         Add the non-penetration prior.
     reference : (P,) float, optional
-        Adds a weak pull towards this pose (e.g. the prediction).
+        Adds a weak pull towards this pose (e.g. the prediction), with σ ``reference_sigma``.
+    rest : bool
+        Adds the broad anatomical prior towards the rest pose (:func:`prior.rest_prior`).
     area_second_order : bool
         Add eq. 8's second-order part to the area Hessian.
     scaling, lam0, ftol, xtol, gtol
@@ -136,7 +139,9 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
         if penetration:
             contributions.append(("penetration", non_penetration(model, x, model.kinematics(x), cols)))
         if reference is not None:
-            contributions.append(("reference", reference_pull(x, reference, cols)))
+            contributions.append(("reference", reference_pull(x, reference, cols, reference_sigma)))
+        if rest:
+            contributions.append(("rest", rest_prior(model, x, cols)))
         for name, term in contributions:
             energy += term.energy
             g += term.gradient

@@ -32,7 +32,9 @@ STATUS = {
 CONVERGED = frozenset({"gtol", "xtol", "ftol"})
 
 _ACCEPT = 1e-4        # a step is accepted when ratio > _ACCEPT
-_LAM_MIN = 1e-12      # lambda never shrinks below this (it is relative, see minimize)
+_LAM_MIN = 1e-7       # lambda never shrinks below this (it is relative, see minimize)
+_EXTEND = 1.25        # an accepted step this much better than predicted is tried again,
+_MAX_EXTENSIONS = 3   # ... up to this many times in a row
 _W_FLOOR = 1e-6       # diag scaling: W_jj >= _W_FLOOR * mean |H_jj|
 
 
@@ -155,6 +157,7 @@ def minimize(evaluate: Callable[[np.ndarray], Evaluation], x0, lower, upper, *,
     history: list[dict] = []
     if not _finite(ev):
         return OptimizeResult(x, ev.energy, 0, False, "nonfinite_start", lam, history, ev)
+    extend, streak = None, 0  # the last step, to try again when it did better than predicted
     while True:
         free = _free(x, ev.gradient, lower, upper)
         if np.max(np.abs(ev.gradient[free]), initial=0.0) <= gtol:
@@ -163,25 +166,42 @@ def minimize(evaluate: Callable[[np.ndarray], Evaluation], x0, lower, upper, *,
         if len(history) >= max_iterations:
             status = "max_iterations"
             break
-        trial_x, predicted, lam, stop = _step(ev, x, free, lower, upper, lam, scaling,
-                                              lam_max, xtol)
-        if stop:
-            status = stop
-            break
-        trial = _checked(evaluate(trial_x.copy()), x.size)
-        ratio = (ev.energy - trial.energy) / predicted if _finite(trial) else -np.inf
-        accepted = ratio > _ACCEPT
-        small = accepted and ratio > 0.25 and ev.energy - trial.energy <= ftol * abs(ev.energy)
-        record = {"iteration": len(history) + 1, "lam": lam,
-                  "trial_energy": float(trial.energy),
-                  "step_norm": float(np.linalg.norm(trial_x - x)), "accepted": bool(accepted),
-                  "ratio": float(ratio), "n_active": int(x.size - free.sum())}
-        if accepted:
-            x, ev = trial_x, trial
-            lam = max(lam * max(1 / 3, 1 - (2 * ratio - 1) ** 3), _LAM_MIN)
-            nu = 2.0
+        if extend is not None:
+            trial_x = np.clip(x + extend, lower, upper)
+            trial = _checked(evaluate(trial_x.copy()), x.size)
+            accepted = _finite(trial) and trial.energy < ev.energy
+            record = {"iteration": len(history) + 1, "lam": lam, "trial_energy": float(trial.energy),
+                      "step_norm": float(np.linalg.norm(trial_x - x)), "accepted": bool(accepted),
+                      "ratio": float("nan"), "n_active": int(x.size - free.sum()), "extension": True}
+            streak += 1
+            extend = trial_x - x if accepted and streak < _MAX_EXTENSIONS else None
+            if accepted:
+                x, ev = trial_x, trial
+            small = False
         else:
-            lam, nu = lam * nu, nu * 2
+            trial_x, predicted, lam, stop = _step(ev, x, free, lower, upper, lam, scaling,
+                                                  lam_max, xtol)
+            if stop:
+                status = stop
+                break
+            trial = _checked(evaluate(trial_x.copy()), x.size)
+            ratio = (ev.energy - trial.energy) / predicted if _finite(trial) else -np.inf
+            accepted = ratio > _ACCEPT
+            small = accepted and ratio > 0.25 and ev.energy - trial.energy <= ftol * abs(ev.energy)
+            record = {"iteration": len(history) + 1, "lam": lam,
+                      "trial_energy": float(trial.energy),
+                      "step_norm": float(np.linalg.norm(trial_x - x)), "accepted": bool(accepted),
+                      "ratio": float(ratio), "n_active": int(x.size - free.sum()), "extension": False}
+            if accepted:
+                # The model underestimated the decrease (residuals that vanish rather
+                # than shrink, e.g. pixels becoming covered): try the step once more.
+                extend = trial_x - x if ratio > _EXTEND and not small else None
+                streak = 0
+                x, ev = trial_x, trial
+                lam = max(lam * max(1 / 3, 1 - (2 * ratio - 1) ** 3), _LAM_MIN)
+                nu = 2.0
+            else:
+                lam, nu = lam * nu, nu * 2
         record.update(energy=float(ev.energy), terms=dict(ev.terms))
         history.append(record)
         if callback is not None and callback(x.copy(), record):
@@ -286,6 +306,6 @@ def _step(ev: Evaluation, x, free, lower, upper, lam, scaling, lam_max, xtol):
             return None, None, lam, "xtol"
         predicted = -(G @ d + 0.5 * d @ H @ d)
         if predicted > 0:
-            return x + d, predicted, lam, None
+            return np.clip(x + d, lower, upper), predicted, lam, None  # x + d may round past a bound
         lam *= 10.0
     return None, None, lam, "lam_max"

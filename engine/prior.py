@@ -22,6 +22,7 @@ from .likelihood import Term
 SIGMA_PENETRATION = 0.03  # metres
 _SHRINK = 0.8
 SIGMA_REFERENCE = 0.5     # radians / metres
+SIGMA_REST = np.radians(60.0)
 
 
 @lru_cache(maxsize=8)
@@ -77,9 +78,27 @@ def non_penetration(model: BodyModel, params, kin: Kinematics, columns, sigma=SI
     return Term(w * float((depth**2).sum()), 2 * w * dd.T @ depth, 2 * w * dd.T @ dd)
 
 
-def reference_pull(params, reference, columns, sigma=SIGMA_REFERENCE) -> Term:
-    """(1/2σ²) |x − x_ref|² over the estimated parameters: a weak pull to a reference pose."""
+def reference_pull(params, reference, columns, sigma=SIGMA_REFERENCE, *, only=None) -> Term:
+    """(1/2σ²) |x − x_ref|² over the estimated parameters: a weak pull to a reference pose.
+
+    ``only`` (a bool mask over all parameters) restricts the pull to some of them.
+    """
     columns = np.asarray(columns)
     r = np.asarray(params)[columns] - np.asarray(reference)[columns]
+    if only is not None:
+        r = r * np.asarray(only)[columns]
     w = 1.0 / (2 * sigma * sigma)
-    return Term(w * float(r @ r), 2 * w * r, 2 * w * np.eye(columns.size))
+    diag = np.ones(columns.size) if only is None else np.asarray(only, float)[columns]
+    return Term(w * float(r @ r), 2 * w * r, 2 * w * np.diag(diag))
+
+
+def rest_prior(model: BodyModel, params, columns, sigma=SIGMA_REST) -> Term:
+    """(1/2σ²) Σ (θ − θ_rest)² over the estimated joint angles (not the root).
+
+    A broad anatomical prior (σ = 60° by default): it hardly moves a limb the
+    silhouettes see, but brings back one they cannot (an arm hidden behind
+    the torso), which would otherwise wander anywhere inside the silhouette.
+    """
+    angles = np.zeros(len(model.param_names), bool)
+    angles[6: model.n_joint] = True
+    return reference_pull(params, model.rest_pose(), columns, sigma, only=angles)

@@ -65,7 +65,7 @@ def default_camera(width: int, height: int, *, fov_y_deg: float = 55.0, eye=(0.0
 class TrackerConfig:
     """Settings of a :class:`Tracker` (logged with every run)."""
 
-    terms: tuple = ("area", "attraction")   #: likelihood terms (paper sec. 4)
+    terms: tuple = ("area", "attraction", "explanation")  #: likelihood terms (paper sec. 4 + ours)
     max_iterations: int = 30                #: per fit
     start_iterations: int = 8               #: per candidate of the automatic start
     start_refine: int = 3                   #: best candidates then fitted to the end
@@ -80,6 +80,9 @@ class TrackerConfig:
     reinit_after: int = 3                   #: failures in a row before a fresh start
     start_headings_deg: tuple = (0.0, 45.0, -45.0, 90.0, -90.0, 180.0)
     seed: int = 0                           #: of the restarts' perturbations
+    calibration_frames: int = 3             #: first good frames that also fit the part widths
+    reference: bool = True                  #: pull each fit weakly towards its prediction
+    rest_prior: bool = True                 #: broad anatomical prior (keeps hidden limbs plausible)
 
 
 @dataclass
@@ -133,6 +136,8 @@ class Tracker:
         self._fitted = False
         self._rest = model.rest_pose()
         self._height = float(np.ptp(model.mesh(self._rest).vertices[:, 1]))
+        self._widths = [model.index[f"{p.name}.{a}"] for p in model.parts for a in ("a1", "a3")]
+        self.calibrated = 0
 
     # ------------------------------------------------------------------ one frame
     def step(self, index: int, image: np.ndarray) -> Step:
@@ -165,15 +170,20 @@ class Tracker:
         fits: list[FitResult] = []
         if tracking:
             mode = "track"
-            best = self._fit(mask, prediction, fits)
+            cols = self.columns()
+            best = self._fit(mask, prediction, fits, reference=prediction, columns=cols)
             restarts = 0
             if self.failed(best):
                 starts = self._perturbed(prediction, index) + [self.good[-1][1]]
-                best = max([best] + [self._fit(mask, s, fits) for s in starts], key=_iou_key)
+                best = max([best] + [self._fit(mask, s, fits, reference=prediction, columns=cols)
+                                     for s in starts], key=_iou_key)
                 restarts = len(starts)
         else:
             mode = "start"
             best = self.start(mask, fits)
+            if self.calibrated < self.config.calibration_frames:
+                best = max([best, self._fit(mask, best.params, fits, reference=best.params,
+                                            columns=self.columns())], key=_iou_key)
             restarts = 0
         distance = sum(r.timings.get("fields_ms", 0.0) for r in fits)
         lap("fit")
@@ -191,6 +201,9 @@ class Tracker:
                 self.lose()
             return "failed"
         self.failures_in_a_row = 0
+        if self.calibrated < self.config.calibration_frames:
+            self.calibrated += 1
+            self.energies.clear()  # energies before the widths settle are not comparable
         self.good.append((index, best.params))
         self.energies.append(best.energy)
         return "recovered" if recovered else best.status
@@ -203,13 +216,30 @@ class Tracker:
 
     # ------------------------------------------------------------------ pieces
     def predict(self, index: int) -> np.ndarray:
-        """Constant velocity in parameter space from the last two good fits, within the limits."""
+        """Constant velocity of the joint parameters from the last two good fits, within the limits.
+
+        Shape and proportions are carried over unchanged.
+        """
         (i1, x1) = self.good[-1]
         if len(self.good) < 2:
             return x1.copy()
         (i0, x0) = self.good[0]
-        x = x1 + (x1 - x0) * (index - i1) / (i1 - i0)
+        x = x1.copy()
+        j = self.model.joint_mask
+        x[j] += (x1[j] - x0[j]) * (index - i1) / (i1 - i0)
         return np.clip(x, *self.model.limits)
+
+    def columns(self) -> np.ndarray:
+        """Parameters a fit estimates: the model's, plus every part's widths while calibrating.
+
+        The tracker's body is generic; the person is not. During the first
+        ``calibration_frames`` good frames the cross-section semi-axes a1, a3 of
+        every part are fitted with the pose, then kept for the rest of the track.
+        """
+        cols = np.flatnonzero(self.model.estimated)
+        if self.calibrated < self.config.calibration_frames:
+            cols = np.union1d(cols, self._widths)
+        return cols
 
     def failed(self, res: FitResult) -> bool:
         """IoU below the threshold, a non-finite energy, or a jump over the running median."""
@@ -219,10 +249,13 @@ class Tracker:
             return res.energy > self.config.energy_jump * max(statistics.median(self.energies), 1e-9)
         return False
 
-    def _fit(self, mask, init, fits: list, iterations: int | None = None) -> FitResult:
+    def _fit(self, mask, init, fits: list, iterations: int | None = None, *, reference=None,
+             columns=None) -> FitResult:
         init = np.clip(init, *self.model.limits)  # a previous fit may end a hair past a bound
         res = fit_frame(self.model, self.camera, mask, init, terms=self.config.terms,
-                        max_iterations=iterations or self.config.max_iterations)
+                        max_iterations=iterations or self.config.max_iterations, columns=columns,
+                        reference=reference if self.config.reference else None,
+                        rest=self.config.rest_prior)
         fits.append(res)
         return res
 
@@ -280,9 +313,15 @@ class Tracker:
 # ----------------------------------------------------------------------------- accuracy
 def pose_errors(model: BodyModel, params, camera: Camera, truth_params, truth_joints) -> dict:
     """Errors of a pose against the truth: mean joint error in the image (px) and in 3D (mm),
-    and the mean absolute error of the articulation angles (°, the root's rotation excluded)."""
-    est = model.joint_positions(params)
-    truth_joints = np.asarray(truth_joints, dtype=np.float64)
+    and the mean absolute error of the articulation angles (°, the root's rotation excluded).
+
+    The joints are the kinematic tree's 17 (root, spine, neck, skull, shoulders,
+    elbows, wrists, hips, knees, ankles); the end sites (head top, fingertips,
+    toes) are left out, as their place depends on the hand and foot shapes.
+    """
+    n = len(model.parts)
+    est = model.joint_positions(params)[:n]
+    truth_joints = np.asarray(truth_joints, dtype=np.float64)[:n]
     e2d = np.linalg.norm(camera.project(est).xy - camera.project(truth_joints).xy, axis=1).mean()
     e3d = 1e3 * np.linalg.norm(est - truth_joints, axis=1).mean()
     angles = slice(6, model.n_joint)
