@@ -1,0 +1,42 @@
+"""``silpose bench``: the JSON report's structure, and the error for an unknown suite (no timings asserted)."""
+
+import json
+
+import pytest
+
+from silpose.tracking.cli import main
+
+FIELDS = {"suite", "task", "impl", "size", "median_ms", "min_ms", "max_ms", "repeats", "ratio_to", "accuracy"}
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench") / "bench.json"
+    assert main(["bench", "--quick", "--suite", "geometry", "--suite", "kernels", "--json", str(out)]) == 0
+    return json.loads(out.read_text())
+
+
+def test_machine(report):
+    machine = report["machine"]
+    assert {"arch", "cpus", "taichi", "date"} <= set(machine)
+    assert isinstance(machine["cpus"], int) and machine["cpus"] > 0
+    assert report["quick"] is True
+
+
+def test_results(report):
+    results = report["results"]
+    assert results
+    assert {r["suite"] for r in results} == {"geometry", "kernels"}
+    for r in results:
+        assert FIELDS <= set(r), r
+        assert isinstance(r["ratio_to"], dict) and isinstance(r["accuracy"], dict)
+        if r["median_ms"] is not None:
+            assert r["repeats"] > 0 and r["min_ms"] <= r["median_ms"] <= r["max_ms"]
+    assert any(r["ratio_to"] for r in results)
+
+
+def test_unknown_suite(capsys):
+    assert main(["bench", "--quick", "--suite", "no-such-suite"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("silpose: error:") and "no-such-suite" in err
+    assert len(err.splitlines()) == 1
