@@ -54,7 +54,7 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
 
 def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attraction"), *,
               sigma: dict | None = None, columns=None, max_iterations: int = 30,
-              penetration: bool = True, reference=None, reference_sigma: float = SIGMA_REFERENCE,
+              penetration: bool = True, reference=None, reference_sigma=SIGMA_REFERENCE,
               rest: bool = False, area_second_order: bool = False,
               scaling: str = "diag", lam0: float = 1e-3, ftol: float = 1e-4, xtol: float = 1e-5,
               gtol: float = 1e-6, callback=None) -> FitResult:
@@ -78,7 +78,8 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
     penetration : bool
         Add the non-penetration prior.
     reference : (P,) float, optional
-        Adds a weak pull towards this pose (e.g. the prediction), with σ ``reference_sigma``.
+        Adds a weak pull towards this pose (e.g. the prediction), with σ
+        ``reference_sigma`` (a scalar, or one per parameter).
     rest : bool
         Adds the broad anatomical prior towards the rest pose (:func:`prior.rest_prior`).
     area_second_order : bool

@@ -45,7 +45,7 @@ from .projection import ModelProjection, project_model
 
 #: Default σ of each term: area relative to S_g; attraction and explanation in
 #: pixels; inside in silhouette units (0..1).
-SIGMA = {"area": 0.05, "attraction": 1.0, "inside": 0.3, "explanation": 2.0}
+SIGMA = {"area": 0.05, "attraction": 1.0, "inside": 0.3, "explanation": 1.0}
 
 #: Exponent of D in the attraction term (1: the paper's eq. 10).
 ATTRACTION_POWER = 2

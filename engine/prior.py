@@ -22,7 +22,7 @@ from .likelihood import Term
 SIGMA_PENETRATION = 0.03  # metres
 _SHRINK = 0.8
 SIGMA_REFERENCE = 0.5     # radians / metres
-SIGMA_REST = np.radians(60.0)
+SIGMA_REST = np.radians(150.0)
 
 
 @lru_cache(maxsize=8)
@@ -81,21 +81,22 @@ def non_penetration(model: BodyModel, params, kin: Kinematics, columns, sigma=SI
 def reference_pull(params, reference, columns, sigma=SIGMA_REFERENCE, *, only=None) -> Term:
     """(1/2σ²) |x − x_ref|² over the estimated parameters: a weak pull to a reference pose.
 
-    ``only`` (a bool mask over all parameters) restricts the pull to some of them.
+    ``sigma`` is a scalar or one value per parameter (all of them, not only
+    ``columns``); ``only`` (a bool mask over all parameters) restricts the pull.
     """
     columns = np.asarray(columns)
-    r = np.asarray(params)[columns] - np.asarray(reference)[columns]
+    n = len(params)
+    w = 1.0 / (2 * np.broadcast_to(np.asarray(sigma, dtype=np.float64), (n,))[columns] ** 2)
     if only is not None:
-        r = r * np.asarray(only)[columns]
-    w = 1.0 / (2 * sigma * sigma)
-    diag = np.ones(columns.size) if only is None else np.asarray(only, float)[columns]
-    return Term(w * float(r @ r), 2 * w * r, 2 * w * np.diag(diag))
+        w = w * np.asarray(only, dtype=np.float64)[columns]
+    r = np.asarray(params)[columns] - np.asarray(reference)[columns]
+    return Term(float(w @ (r * r)), 2 * w * r, np.diag(2 * w))
 
 
 def rest_prior(model: BodyModel, params, columns, sigma=SIGMA_REST) -> Term:
     """(1/2σ²) Σ (θ − θ_rest)² over the estimated joint angles (not the root).
 
-    A broad anatomical prior (σ = 60° by default): it hardly moves a limb the
+    A broad anatomical prior (σ = 150° by default): it hardly moves a limb the
     silhouettes see, but brings back one they cannot (an arm hidden behind
     the torso), which would otherwise wander anywhere inside the silhouette.
     """

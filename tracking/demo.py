@@ -7,7 +7,7 @@ hips, knees, ankles, shoulders and elbows, a slight torso twist and bob) while
 its root moves along an ellipse on the floor, heading along the path, so it
 starts side-on and slowly turns. The walker is deliberately *not* the tracker's
 model: its shape ``x_d`` (part widths, lengths, superquadric exponents) and
-proportions ``x_i`` are perturbed, and it is meshed more finely, so a fit
+proportions ``x_i`` are perturbed (:func:`~silpose.engine.body.another_body`), and it is meshed more finely, so a fit
 cannot be exact, as with a real person (Sminchisescu & Telea 2002, sec. 2.1:
 only ``x_a`` is estimated, ``x_d`` and ``x_i`` stay fixed).
 
@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 from silpose.engine import BodyModel, Camera, draw_model
-from silpose.engine import superquadric as sq
+from silpose.engine.body import another_body
 
 from .sources import Frame, _Range
 
@@ -52,29 +52,6 @@ _FLICKER = 0.02                    # relative amplitude of the illumination flic
 def demo_camera(width: int = 640, height: int = 480) -> Camera:
     """The demo's camera: 1.1 m high, 5 m in front of the origin, 50° vertical field of view."""
     return Camera.look_at((0.0, 1.1, 5.0), (0.0, 0.9, 0.0), width=width, height=height, fov_y_deg=50)
-
-
-def _walker(seed: int) -> tuple[BodyModel, np.ndarray]:
-    """A finely meshed body with perturbed shape and proportions, and its rest pose.
-
-    Widths (a1, a3) change by 10–15 % either way, lengths (a2) by up to 5 %,
-    superquadric exponents by up to ±0.1 and the proportions by up to 5 %.
-    """
-    rng = np.random.default_rng([seed, 1])
-    model = BodyModel.default(rings=24, segments=36)
-    x = model.rest_pose()
-    shape = x[model.shape_slice].reshape(-1, 9).copy()
-    n = len(shape)
-    widths = 1 + rng.choice([-1.0, 1.0], (n, 2)) * rng.uniform(0.10, 0.15, (n, 2))
-    shape[:, [0, 2]] *= widths
-    shape[:, 1] *= 1 + rng.uniform(-0.05, 0.05, n)
-    shape[:, 3:5] += rng.uniform(-0.1, 0.1, (n, 2))
-    x[model.shape_slice] = np.clip(shape, sq.SHAPE_LOWER, sq.SHAPE_UPPER).ravel()
-    props = model.proportion_slice
-    x[props] *= 1 + rng.uniform(-0.05, 0.05, props.stop - props.start)
-    x = model.check(x, clip=True)
-    x[model.index["root_ty"]] -= model.mesh(x).vertices[:, 1].min()  # feet on the floor
-    return model, x
 
 
 def _gait(model: BodyModel, rest: np.ndarray, t: float) -> np.ndarray:
@@ -172,7 +149,7 @@ class DemoSource:
         self.size = (int(width), int(height))
         self.seed = int(seed)
         self.camera = demo_camera(width, height)
-        self.model, self._rest = _walker(self.seed)
+        self.model, self._rest = another_body(self.seed)
         self.background = _room(self.camera, self.seed)
         self.background.flags.writeable = False
 

@@ -78,10 +78,13 @@ class TrackerConfig:
     restart_sigma_deg: float = 10.0         #: their spread in the joint angles
     restart_sigma_m: float = 0.05           #: and in the root translation
     reinit_after: int = 3                   #: failures in a row before a fresh start
-    start_headings_deg: tuple = (0.0, 45.0, -45.0, 90.0, -90.0, 180.0)
+    start_headings_deg: tuple = tuple(range(-150, 181, 30))
     seed: int = 0                           #: of the restarts' perturbations
-    calibration_frames: int = 3             #: first good frames that also fit the part widths
+    velocity: float = 0.5                   #: damping of the constant-velocity prediction
     reference: bool = True                  #: pull each fit weakly towards its prediction
+    reference_sigma_deg: float = 30.0       #: ... by this much per joint angle
+    reference_sigma_root_deg: float = 3.0   #: ... and per root rotation (heading and tilt change slowly)
+    reference_sigma_m: float = 0.05         #: ... and in the root translation
     rest_prior: bool = True                 #: broad anatomical prior (keeps hidden limbs plausible)
 
 
@@ -136,8 +139,11 @@ class Tracker:
         self._fitted = False
         self._rest = model.rest_pose()
         self._height = float(np.ptp(model.mesh(self._rest).vertices[:, 1]))
-        self._widths = [model.index[f"{p.name}.{a}"] for p in model.parts for a in ("a1", "a3")]
-        self.calibrated = 0
+        sigma = np.full(len(model.param_names), config.reference_sigma_deg * D)
+        sigma[:3] = config.reference_sigma_m
+        sigma[3:6] = config.reference_sigma_root_deg * D
+        self._reference_sigma = sigma
+
 
     # ------------------------------------------------------------------ one frame
     def step(self, index: int, image: np.ndarray) -> Step:
@@ -170,20 +176,16 @@ class Tracker:
         fits: list[FitResult] = []
         if tracking:
             mode = "track"
-            cols = self.columns()
-            best = self._fit(mask, prediction, fits, reference=prediction, columns=cols)
+            best = self._fit(mask, prediction, fits, reference=prediction)
             restarts = 0
             if self.failed(best):
                 starts = self._perturbed(prediction, index) + [self.good[-1][1]]
-                best = max([best] + [self._fit(mask, s, fits, reference=prediction, columns=cols)
+                best = max([best] + [self._fit(mask, s, fits, reference=prediction)
                                      for s in starts], key=_iou_key)
                 restarts = len(starts)
         else:
             mode = "start"
             best = self.start(mask, fits)
-            if self.calibrated < self.config.calibration_frames:
-                best = max([best, self._fit(mask, best.params, fits, reference=best.params,
-                                            columns=self.columns())], key=_iou_key)
             restarts = 0
         distance = sum(r.timings.get("fields_ms", 0.0) for r in fits)
         lap("fit")
@@ -201,9 +203,6 @@ class Tracker:
                 self.lose()
             return "failed"
         self.failures_in_a_row = 0
-        if self.calibrated < self.config.calibration_frames:
-            self.calibrated += 1
-            self.energies.clear()  # energies before the widths settle are not comparable
         self.good.append((index, best.params))
         self.energies.append(best.energy)
         return "recovered" if recovered else best.status
@@ -218,7 +217,9 @@ class Tracker:
     def predict(self, index: int) -> np.ndarray:
         """Constant velocity of the joint parameters from the last two good fits, within the limits.
 
-        Shape and proportions are carried over unchanged.
+        The velocity is damped by ``config.velocity`` (parameters the silhouette
+        does not see would otherwise keep drifting); shape and proportions are
+        carried over unchanged.
         """
         (i1, x1) = self.good[-1]
         if len(self.good) < 2:
@@ -226,20 +227,8 @@ class Tracker:
         (i0, x0) = self.good[0]
         x = x1.copy()
         j = self.model.joint_mask
-        x[j] += (x1[j] - x0[j]) * (index - i1) / (i1 - i0)
+        x[j] += self.config.velocity * (x1[j] - x0[j]) * (index - i1) / (i1 - i0)
         return np.clip(x, *self.model.limits)
-
-    def columns(self) -> np.ndarray:
-        """Parameters a fit estimates: the model's, plus every part's widths while calibrating.
-
-        The tracker's body is generic; the person is not. During the first
-        ``calibration_frames`` good frames the cross-section semi-axes a1, a3 of
-        every part are fitted with the pose, then kept for the rest of the track.
-        """
-        cols = np.flatnonzero(self.model.estimated)
-        if self.calibrated < self.config.calibration_frames:
-            cols = np.union1d(cols, self._widths)
-        return cols
 
     def failed(self, res: FitResult) -> bool:
         """IoU below the threshold, a non-finite energy, or a jump over the running median."""
@@ -249,13 +238,13 @@ class Tracker:
             return res.energy > self.config.energy_jump * max(statistics.median(self.energies), 1e-9)
         return False
 
-    def _fit(self, mask, init, fits: list, iterations: int | None = None, *, reference=None,
-             columns=None) -> FitResult:
+    def _fit(self, mask, init, fits: list, iterations: int | None = None, *,
+             reference=None) -> FitResult:
         init = np.clip(init, *self.model.limits)  # a previous fit may end a hair past a bound
         res = fit_frame(self.model, self.camera, mask, init, terms=self.config.terms,
-                        max_iterations=iterations or self.config.max_iterations, columns=columns,
+                        max_iterations=iterations or self.config.max_iterations,
                         reference=reference if self.config.reference else None,
-                        rest=self.config.rest_prior)
+                        reference_sigma=self._reference_sigma, rest=self.config.rest_prior)
         fits.append(res)
         return res
 
@@ -272,12 +261,12 @@ class Tracker:
         """The first fit of a track: from ``init`` if given (once), else the automatic start."""
         if self.init is not None:
             init, self.init = self.init, None
-            return self._fit(mask, init, fits)
+            return self._fit(mask, init, fits, reference=init)
         candidates = self.start_candidates(mask)
         quick = sorted((self._fit(mask, x, fits, self.config.start_iterations) for x in candidates),
                        key=_iou_key, reverse=True)
-        return max([self._fit(mask, q.params, fits) for q in quick[: self.config.start_refine]],
-                   key=_iou_key)
+        return max([self._fit(mask, q.params, fits, reference=q.params)
+                    for q in quick[: self.config.start_refine]], key=_iou_key)
 
     def start_candidates(self, mask: np.ndarray) -> list[np.ndarray]:
         """Upright poses stood on the floor below the silhouette, at several headings and strides.

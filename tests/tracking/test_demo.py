@@ -50,7 +50,10 @@ def test_truth_is_in_the_trackers_layout_with_another_shape(demo):
     tracker_model.check(x)                                       # within every limit
     shape = tracker_model.shape_slice
     widths = x[shape].reshape(-1, 9)[:, [0, 2]] / tracker_model.rest_pose()[shape].reshape(-1, 9)[:, [0, 2]]
-    assert np.all(np.abs(widths - 1) >= 0.0999) and np.all(np.abs(widths - 1) <= 0.1501)
+    assert np.all(np.abs(widths - 1) >= 0.0599) and np.all(np.abs(widths - 1) <= 0.1001)
+    left = [i for i, p in enumerate(tracker_model.parts) if p.name.startswith("l_")]
+    right = [tracker_model.part_index["r_" + tracker_model.parts[i].name[2:]] for i in left]
+    np.testing.assert_allclose(widths[left], widths[right])     # a symmetric person
     assert demo.model.n_nodes > tracker_model.n_nodes
     assert np.allclose(demo.truth_joints(3), demo.model.joint_positions(demo.truth(3)))
 

@@ -54,7 +54,7 @@ def fit(iou_value, energy=1.0):
 
 # ----------------------------------------------------------------------------- parts, no fit needed
 def test_constant_velocity_prediction_is_clipped_to_the_limits():
-    tr = Tracker(MODEL, DemoSource(frames=1).camera, SilhouetteExtractor())
+    tr = Tracker(MODEL, DemoSource(frames=1).camera, SilhouetteExtractor(), config=TrackerConfig(velocity=1.0))
     a = MODEL.pose(l_knee=0.2, root_tx=0.0)
     b = MODEL.pose(l_knee=0.5, root_tx=0.1)
     tr.good.extend([(4, a), (5, b)])
@@ -63,6 +63,12 @@ def test_constant_velocity_prediction_is_clipped_to_the_limits():
     assert tr.predict(7)[MODEL.index["root_tx"]] == pytest.approx(0.3)          # over a gap, per frame
     tr.good.extend([(6, MODEL.pose(l_knee=2.5))])
     assert tr.predict(7)[MODEL.index["l_knee"]] == pytest.approx(MODEL.limits[1][MODEL.index["l_knee"]])
+    damped = Tracker(MODEL, DemoSource(frames=1).camera, SilhouetteExtractor(), config=TrackerConfig(velocity=0.5))
+    damped.good.extend([(4, a), (5, b)])
+    assert damped.predict(6)[MODEL.index["l_knee"]] == pytest.approx(0.65)
+    shaped = MODEL.pose(b, **{"chest.a1": 0.2})
+    damped.good.extend([(5, a), (6, shaped)])
+    assert damped.predict(7)[MODEL.index["chest.a1"]] == pytest.approx(0.2)  # shape is not extrapolated
 
 
 def test_failure_detection():
@@ -78,14 +84,14 @@ def test_automatic_start_stands_the_body_where_the_silhouette_meets_the_floor():
     tr = Tracker(MODEL, demo.camera, SilhouetteExtractor(demo.background))
     mask = render_silhouette(demo.model, demo.truth(0), demo.camera)
     cands = tr.start_candidates(mask)
-    assert len(cands) == 6 * 3
+    assert len(cands) == len(tr.config.start_headings_deg) * 3
     true_root = demo.truth(0)[:3]
     for x in cands:
         MODEL.check(x)
         assert np.hypot(*(x[[0, 2]] - true_root[[0, 2]])) < 0.15
         assert MODEL.mesh(x).vertices[:, 1].min() == pytest.approx(0.0, abs=0.02)  # on the floor
     headings = sorted({round(np.degrees(x[MODEL.index["root_ry"]])) for x in cands})
-    assert headings == [-90, -45, 0, 45, 90, 180]
+    assert headings == sorted(round(h) for h in tr.config.start_headings_deg)
 
 
 def test_pose_errors_vanish_at_the_truth_only():
@@ -177,9 +183,6 @@ def test_cli_track_demo_and_errors(tmp_path, capsys):
         assert err.startswith("silpose: error: ") and err.count("\n") == 1 and "Traceback" not in err
 
 
-@pytest.mark.xfail(strict=True, reason="target not met yet: measured mean IoU 0.80, joints 24 px (30 frames, "
-                   "automatic start); from the true first pose 0.80 and 23 px. The fit drifts from the truth "
-                   "frame by frame; the shape mismatch alone caps the IoU at ~0.90. Remove this mark when met.")
 def test_demo_tracked_with_the_automatic_start_meets_the_targets(tmp_path):
     """30 frames of the demo from the automatic start: mean IoU >= 0.9, joints within 5 px."""
     summary = track(None, tmp_path / "demo.mcap", frames=30, images=False, progress=False)
