@@ -51,6 +51,23 @@ def test_fit_returns_to_the_true_pose(model, camera, pose):
     assert res.iterations == len(res.history)
 
 
+def test_two_views_resolve_what_one_cannot(model, camera):
+    side = Camera.look_at((4.0, 1.0, 0.5), (0, 0.9, 0), width=640, height=480)
+    truth = model.pose(**POSES[0])
+    cams = [camera, side]
+    sils = [render_silhouette(model, truth, c) for c in cams]
+    init = perturbed(model, truth, 3.0, seed=1)
+    terms = ("area", "attraction", "explanation")
+    both = fit_frame(model, cams, sils, init, terms=terms, max_iterations=30)
+    scores = [iou(render_silhouette(model, both.params, c), s) for c, s in zip(cams, sils)]
+    assert min(scores) >= 0.97
+    front = fit_frame(model, camera, sils[0], init, terms=terms, max_iterations=30)
+    assert iou(render_silhouette(model, front.params, side), sils[1]) < min(scores)  # depth ambiguity
+    one = fit_frame(model, camera, sils[0], init, max_iterations=0)
+    two = fit_frame(model, cams, sils, init, max_iterations=0)
+    assert two.terms["area"] > one.terms["area"]  # the terms sum over the views
+
+
 def test_penetration_descent_separates_the_parts(model):
     cols = np.flatnonzero(model.estimated)
     x0 = model.pose(l_shoulder_z=0.0, l_elbow=np.radians(90), l_shoulder_y=np.radians(-90))
