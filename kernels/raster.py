@@ -50,12 +50,7 @@ class Raster:
 # high word (positive floats order like their bit patterns) and the triangle id in
 # the low word. ``atomic_min`` on the key keeps the nearest depth and, on an exact
 # depth tie, the smaller triangle id: deterministic whatever the thread order.
-# EMPTY is the key of (depth=+inf, id=0xFFFFFFFF), which decodes to (+inf, -1).
-
-
-@ti.func
-def _empty_key() -> ti.i64:
-    return (ti.i64(0x7F800000) << 32) | ((ti.i64(1) << 32) - 1)
+# _EMPTY is the key of (depth=+inf, id=0xFFFFFFFF), which decodes to (+inf, -1).
 
 
 @ti.func

@@ -7,6 +7,7 @@ exit with status 2; Ctrl-C exits with 130. Tracebacks are for bugs only.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 
@@ -136,7 +137,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--arch", help="Taichi arch (cpu, cuda, vulkan); default SILPOSE_ARCH or cpu")
     p.set_defaults(func=cmd_bench)
 
-    # further commands register below (smooth, track, log)
     p = sub.add_parser("smooth", help="skeleton-based smoothing of a silhouette image (fig. 6 panel)")
     p.add_argument("image", metavar="IMAGE", help="silhouette image; pixels > 127 are foreground")
     p.add_argument("--threshold", type=float, metavar="T",
@@ -178,6 +178,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("silpose: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # e.g. `silpose log frames RUN.mcap | head`
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except (UserError, ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"silpose: error: {msg}", file=sys.stderr)

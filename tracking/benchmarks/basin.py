@@ -34,7 +34,7 @@ POSES = [
 ]
 
 
-def _targets(n_poses: int, camera: Camera):
+def targets(n_poses: int, camera: Camera):
     body, rest = another_body(seed=7)
     out = []
     for i, pose in enumerate(POSES[:n_poses]):
@@ -45,7 +45,7 @@ def _targets(n_poses: int, camera: Camera):
     return out
 
 
-def _start(model: BodyModel, truth: np.ndarray, deg: float, rng) -> np.ndarray:
+def perturbed_start(model: BodyModel, truth: np.ndarray, deg: float, rng) -> np.ndarray:
     x = model.rest_pose()
     x[: model.n_joint] = truth[: model.n_joint]
     x[6: model.n_joint] += np.radians(deg) * rng.standard_normal(model.n_joint - 6)
@@ -57,14 +57,14 @@ def study(*, levels=(5, 10, 20, 30), n_poses=4, seeds=2, max_iterations=30, term
     """Run the study; returns one dict per (term set, noise level)."""
     camera = Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=640, height=480)
     model = BodyModel.default()
-    targets = _targets(n_poses, camera)
+    cases = targets(n_poses, camera)
     results = []
     for label, term_set in terms.items():
         for deg in levels:
             rows = []
-            for p, (truth, joints, clean, observed) in enumerate(targets):
+            for p, (truth, joints, clean, observed) in enumerate(cases):
                 for seed in range(seeds):
-                    init = _start(model, truth, deg, np.random.default_rng([p, seed, int(deg)]))
+                    init = perturbed_start(model, truth, deg, np.random.default_rng([p, seed, int(deg)]))
                     t = time.perf_counter()
                     res = fit_frame(model, camera, observed, init, terms=term_set,
                                     max_iterations=max_iterations)
@@ -101,3 +101,7 @@ def basin(quick: bool):
                        accuracy={"success": r["success"], "iou": round(r["iou"], 4),
                                  "joint_px": round(r["joint_px"], 2), "iterations": r["iterations"]}))
     return out
+
+
+if __name__ == "__main__":  # python -m silpose.tracking.benchmarks.basin > docs/basin.md
+    print(markdown(study()))

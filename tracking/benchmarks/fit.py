@@ -2,9 +2,9 @@
 
 The energy is :func:`~silpose.engine.fit.fit_frame`'s default: the paper's
 ``("area", "attraction")`` in one view plus the non-penetration prior. Targets
-are the basin study's (:func:`basin._targets`): rendered from a *different*
+are the basin study's (:func:`basin.targets`): rendered from a *different*
 body, with the noise of background subtraction, then smoothed; fits start
-from the truth plus 3° of joint noise (:func:`basin._start`, seeded) and are
+from the truth plus 3° of joint noise (:func:`basin.perturbed_start`, seeded) and are
 scored against the clean target.
 
 For peers the energy is written as residuals, ``f = ½|r|²``: one for the area,
@@ -27,7 +27,7 @@ from silpose.engine.optimizer import Evaluation
 from silpose.engine.prior import SIGMA_PENETRATION, non_penetration, sphere_tree
 from silpose.kernels import rasterize, sample_field
 from silpose.tracking.bench import Skip, compare, suite
-from silpose.tracking.benchmarks.basin import _start, _targets
+from silpose.tracking.benchmarks.basin import perturbed_start, targets
 
 START_DEG = 3.0   # joint noise of the start, degrees
 FD_STEP = 1e-3    # radians / metres: the area counts pixels, a smaller step sees it flat
@@ -45,8 +45,8 @@ def camera(width: int = 640, height: int = 480) -> Camera:
 
 def frames(model: BodyModel, cam: Camera, n: int):
     """``n`` targets with their starts: ``(observed, clean, start)`` each."""
-    return [(observed, clean, _start(model, truth, START_DEG, np.random.default_rng([p, 3])))
-            for p, (truth, _, clean, observed) in enumerate(_targets(n, cam))]
+    return [(observed, clean, perturbed_start(model, truth, START_DEG, np.random.default_rng([p, 3])))
+            for p, (truth, _, clean, observed) in enumerate(targets(n, cam))]
 
 
 def evaluate(model: BodyModel, cam: Camera, obs: lk.Observation, x, cols) -> Evaluation:
@@ -172,24 +172,24 @@ class _Cycle:
 
 def whole_frame_rows(model: BodyModel, cam: Camera, quick: bool):
     """fit_frame beside scipy's least_squares on the same energy, from the same starts."""
-    targets = frames(model, cam, 2 if quick else 3)
+    cases = frames(model, cam, 2 if quick else 3)
     cols = np.flatnonzero(model.estimated)
     max_nfev = 2 if quick else None
 
     def ours(i):
-        res = fit_frame(model, cam, targets[i][0], targets[i][2])
+        res = fit_frame(model, cam, cases[i][0], cases[i][2])
         return res.params, res.timings["evaluations"]
 
     def peer(i):
-        x, res = least_squares(model, cam, targets[i][0], targets[i][2], max_nfev)
+        x, res = least_squares(model, cam, cases[i][0], cases[i][2], max_nfev)
         return x, res.nfev + res.njev * cols.size
 
-    runs = {"silpose fit_frame": _Cycle(ours, len(targets)),
-            "scipy least_squares trf (2-point)": _Cycle(peer, len(targets))}
+    runs = {"silpose fit_frame": _Cycle(ours, len(cases)),
+            "scipy least_squares trf (2-point)": _Cycle(peer, len(cases))}
     rows = compare("fit", "fit_frame, one frame", f"{model.n_nodes} nodes, {cols.size} params, "
-                   f"{cam.width}x{cam.height}, {len(targets)} frames", runs,
-                   repeats=len(targets) * (1 if quick else 2))
-    observations = [lk.Observation(cam, t[0]) for t in targets]
+                   f"{cam.width}x{cam.height}, {len(cases)} frames", runs,
+                   repeats=len(cases) * (1 if quick else 2))
+    observations = [lk.Observation(cam, t[0]) for t in cases]
     energies = {}
     for row in rows:
         results = [r for _, r in sorted(runs[row.impl].results.items())]
@@ -199,14 +199,14 @@ def whole_frame_rows(model: BodyModel, cam: Camera, quick: bool):
                               for o, (x, _) in zip(observations, results)]
         row.accuracy = {"energy": round(float(np.mean(energies[row.impl])), 5),
                         "iou": round(float(np.mean([iou(render_silhouette(model, x, cam), t[1])
-                                                    for (x, _), t in zip(results, targets)])), 4)}
+                                                    for (x, _), t in zip(results, cases)])), 4)}
         row.note = f"evaluations per frame {[n for _, n in results]}"
-    start = np.mean([evaluate(model, cam, o, t[2], cols).energy for o, t in zip(observations, targets)])
+    start = np.mean([evaluate(model, cam, o, t[2], cols).energy for o, t in zip(observations, cases)])
     ours_row, peer_row = rows
     ours_row.accuracy["start_energy"] = round(float(start), 5)
     if len(energies) == 2:
         lower = sum(a <= b for a, b in zip(*energies.values()))
-        ours_row.accuracy["frames_energy_le_peer"] = f"{lower}/{len(targets)}"
+        ours_row.accuracy["frames_energy_le_peer"] = f"{lower}/{len(cases)}"
     ours_row.note += " (with g, H); distance field + LM + final IoU; target <= 50 ms at 640x480, >= 10x scipy"
     if peer_row.median_ms:
         peer_row.note += (f" (energy only, Jacobian by 2-point, diff_step {FD_STEP:g}); same residual energy, "

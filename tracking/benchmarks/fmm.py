@@ -25,7 +25,7 @@ def _scipy(mask):
     return distance_transform_edt(~mask)
 
 
-def _opencv(mask):
+def opencv_distance(mask):
     return cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
 
 
@@ -38,9 +38,9 @@ def fmm_distance(quick: bool):
         "silpose fmm": lambda: distance_transform(mask),
         "scikit-fmm": lambda: _skfmm(mask),
         "scipy edt": lambda: _scipy(mask),
-        "opencv exact": lambda: _opencv(mask),
+        "opencv exact": lambda: opencv_distance(mask),
     }
-    exact = _opencv(mask)  # exact Euclidean transform (equal to scipy's to 2e-5 px)
+    exact = opencv_distance(mask)  # exact Euclidean transform (equal to scipy's to 2e-5 px)
     accuracy = {}
     for name, fn in impls.items():
         try:

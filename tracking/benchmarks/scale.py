@@ -18,7 +18,7 @@ from silpose.engine import BodyModel, project_model
 from silpose.kernels import distance_transform, rasterize
 from silpose.tracking.bench import compare, suite
 from silpose.tracking.benchmarks.fit import camera, frames, one_iteration_rows
-from silpose.tracking.benchmarks.fmm import _opencv
+from silpose.tracking.benchmarks.fmm import opencv_distance
 from silpose.tracking.benchmarks.raster import fill_poly, iou
 
 IMAGE_SIZES = ((320, 240), (640, 480), (1280, 720), (1920, 1080))
@@ -26,10 +26,10 @@ MESHES = ((8, 12), (15, 24), (24, 36), (32, 48))
 
 
 def _distance_rows(cam, silhouette, repeats):
-    err = np.abs(distance_transform(silhouette) - _opencv(silhouette))
+    err = np.abs(distance_transform(silhouette) - opencv_distance(silhouette))
     return compare("scale", "distance transform", f"{cam.width}x{cam.height}", {
         "silpose fmm": lambda: distance_transform(silhouette),
-        "opencv exact": lambda: _opencv(silhouette),
+        "opencv exact": lambda: opencv_distance(silhouette),
     }, repeats=repeats, accuracy={"silpose fmm": {"mean_err_px": float(err.mean()),
                                                   "max_err_px": float(err.max())}})
 
