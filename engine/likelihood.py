@@ -36,7 +36,8 @@ from functools import cached_property
 import cv2
 import numpy as np
 
-from silpose.kernels import (Raster, accumulate, distance_transform, march, rasterize, sample_field,
+from silpose.kernels import (Raster, accumulate, distance_transform, gauss_newton, march, rasterize,
+                             sample_field,
                              signed_area, visible_nodes, visible_triangles)
 
 from .body import BodyModel
@@ -212,30 +213,33 @@ def _psd(M: np.ndarray) -> np.ndarray:
 def attraction(view: ModelView, obs: Observation, sigma: float, *, power: int = ATTRACTION_POWER) -> Term:
     """e_s = (1/2σ²) (1/N) Σ_i D(r_i)^p, eq. 9–10, with g of eq. 12 and H of eq. 13.
 
-    ``power=1`` is the paper's e_si = D(r_i); ``power=2`` squares it, whose
-    Hessian Jᵀ(2∇D∇Dᵀ + 2D∇²D)J has Gauss–Newton curvature along every
-    node's pull and converges in far fewer steps (see the basin study). The
+    ``power=1`` is the paper's e_si = D(r_i), with H = Σ Jᵀ ∂²D/∂r² J (eq. 13);
+    ``power=2`` (default) squares it and takes the Gauss–Newton Hessian
+    2 Σ Jᵀ∇D∇DᵀJ, which has curvature along every node's pull and converges
+    in far fewer steps. The
     sum runs over all N nodes in front of the camera, as eq. 9 writes it, not
     only the visible ones of eq. 12–13: an occluded node must project inside
     the silhouette too, and leaving visibility out keeps the energy continuous
     in x. Divided by N so that σ does not depend on the mesh resolution.
-    ∂²D/∂r² comes from the sampler's C¹ bicubic; its negative curvature
-    (along ridges of D) is clamped so that H stays positive semi-definite.
+    For ``power=1``, ∂²D/∂r² comes from the sampler's C¹ bicubic; its negative
+    curvature (along ridges of D) is clamped so that H stays positive semi-definite.
     """
     nodes = np.flatnonzero(view.projection.in_front)
     if nodes.size == 0:
         return Term.zero(view.n_columns)
     w = _scale(sigma) / view.projection.in_front.size
     value, grad, hess = sample_field(obs.distance, view.projection.xy[nodes])
-    J = view.J[nodes]
+    out = value > 0  # nodes inside the silhouette add nothing (D = 0, ∇D = 0)
+    nodes, value, grad, hess = nodes[out], value[out], grad[out], hess[out]
     if power == 1:
-        g, H = accumulate(J, grad, _psd(hess))
+        g, H = accumulate(view.J[nodes], grad, _psd(hess))
         return Term(w * float(value.sum()), w * g, w * H)
     if power != 2:
         raise ValueError(f"attraction power must be 1 or 2, got {power}")
-    M = 2 * grad[:, :, None] * grad[:, None, :]
-    g, H = accumulate(J, 2 * value[:, None] * grad, M)
-    return Term(w * float((value**2).sum()), w * g, w * H)
+    # Gauss–Newton on the residuals D(r_i): one row dD/dx = ∇Dᵀ J_i per node.
+    rows = np.einsum("nrk,nr->nk", view.J[nodes], grad)
+    g, H = gauss_newton(rows, value)
+    return Term(w * float((value**2).sum()), 2 * w * g, 2 * w * H)
 
 
 # ----------------------------------------------------------------------------- inside
@@ -246,7 +250,9 @@ def inside(view: ModelView, obs: Observation, sigma: float) -> Term:
         return Term.zero(view.n_columns)
     w = _scale(sigma) / view.projection.in_front.size
     value, grad, _ = sample_field(obs.outside, view.projection.xy[nodes])
-    g, H = accumulate(view.J[nodes], grad * value[:, None], grad[:, :, None] * grad[:, None, :])
+    out = value > 0
+    rows = np.einsum("nrk,nr->nk", view.J[nodes[out]], grad[out])
+    g, H = gauss_newton(rows, value[out])
     return Term(w * float((value**2).sum()), 2 * w * g, 2 * w * H)
 
 
@@ -279,8 +285,7 @@ def explanation(view: ModelView, obs: Observation, sigma: float, *, max_pixels: 
     front = march(node_at >= 0)
     node = node_at.ravel()[front.nearest[missed[:, 1] - lo[1], missed[:, 0] - lo[0]]]
     r = view.projection.xy[node] - missed                         # (M, 2) residual vectors
-    eye = np.broadcast_to(np.eye(2), (len(node), 2, 2))
-    g, H = accumulate(view.J[node], r, eye)
+    g, H = gauss_newton(view.J[node].reshape(-1, k), r.ravel())  # two rows (x, y) per pixel
     w = _scale(sigma) * stride / obs.area
     return Term(w * float((r**2).sum()), 2 * w * g, 2 * w * H)
 
