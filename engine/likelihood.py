@@ -229,7 +229,7 @@ def attraction(view: ModelView, obs: Observation, sigma: float, *, power: int = 
         return Term.zero(view.n_columns)
     w = _scale(sigma) / view.projection.in_front.size
     value, grad, hess = sample_field(obs.distance, view.projection.xy[nodes])
-    out = value > 0  # nodes inside the silhouette add nothing (D = 0, ∇D = 0)
+    out = value != 0  # nodes inside the silhouette add nothing (D = 0, ∇D = 0)
     nodes, value, grad, hess = nodes[out], value[out], grad[out], hess[out]
     if power == 1:
         g, H = accumulate(view.J[nodes], grad, _psd(hess))
@@ -250,7 +250,7 @@ def inside(view: ModelView, obs: Observation, sigma: float) -> Term:
         return Term.zero(view.n_columns)
     w = _scale(sigma) / view.projection.in_front.size
     value, grad, _ = sample_field(obs.outside, view.projection.xy[nodes])
-    out = value > 0
+    out = value != 0
     rows = np.einsum("nrk,nr->nk", view.J[nodes[out]], grad[out])
     g, H = gauss_newton(rows, value[out])
     return Term(w * float((value**2).sum()), 2 * w * g, 2 * w * H)

@@ -2,7 +2,8 @@
 
 Targets are rendered from a *different* body (finer mesh, other shape and
 proportions: no inverse crime), at varied poses, with the noise of
-background subtraction, then smoothed (section 5). Each term set is fitted
+background subtraction (speckle, small holes, a boundary jagged by a pixel),
+then smoothed (section 5). Each term set is fitted
 from starts perturbed by increasing joint-angle noise (and translation), and
 scored against the clean target: success (IoU ≥ 0.9), final IoU, mean 2D
 joint error, iterations and time.
@@ -40,7 +41,7 @@ def targets(n_poses: int, camera: Camera):
     for i, pose in enumerate(POSES[:n_poses]):
         x = body.pose(rest, **pose)
         clean = render_silhouette(body, x, camera)
-        observed = smooth_silhouette(noisy(clean, seed=i))
+        observed = smooth_silhouette(noisy(clean, seed=i, speckle=0.001, holes=6, jag=1.0))
         out.append((x, body.joint_positions(x), clean, observed))
     return out
 
@@ -53,11 +54,22 @@ def perturbed_start(model: BodyModel, truth: np.ndarray, deg: float, rng) -> np.
     return model.check(x, clip=True)
 
 
-def study(*, levels=(5, 10, 20, 30), n_poses=4, seeds=2, max_iterations=30, terms=TERM_SETS):
+def ceiling(model: BodyModel, cases, camera: Camera) -> float:
+    """Mean IoU of the fitted model *at the true pose* with the clean targets: the best a fit can do."""
+    scores = []
+    for truth, _, clean, _ in cases:
+        x = model.rest_pose()
+        x[: model.n_joint] = truth[: model.n_joint]
+        scores.append(iou(render_silhouette(model, x, camera), clean))
+    return float(np.mean(scores))
+
+
+def study(*, levels=(5, 10, 20, 30), n_poses=4, seeds=2, max_iterations=60, terms=TERM_SETS):
     """Run the study; returns one dict per (term set, noise level)."""
     camera = Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=640, height=480)
     model = BodyModel.default()
     cases = targets(n_poses, camera)
+    best = ceiling(model, cases, camera)
     results = []
     for label, term_set in terms.items():
         for deg in levels:
@@ -74,7 +86,7 @@ def study(*, levels=(5, 10, 20, 30), n_poses=4, seeds=2, max_iterations=30, term
                                          - camera.project(model.joint_positions(res.params)).xy, axis=1)
                     rows.append((score, err.mean(), res.iterations, ms))
             a = np.array(rows)
-            results.append({"terms": label, "noise_deg": deg, "runs": len(a),
+            results.append({"terms": label, "noise_deg": deg, "runs": len(a), "ceiling_iou": best,
                             "success": float((a[:, 0] >= 0.9).mean()), "iou": float(a[:, 0].mean()),
                             "joint_px": float(a[:, 1].mean()), "iterations": float(a[:, 2].mean()),
                             "ms": float(np.median(a[:, 3]))})
@@ -83,7 +95,8 @@ def study(*, levels=(5, 10, 20, 30), n_poses=4, seeds=2, max_iterations=30, term
 
 def markdown(results) -> str:
     """The study as a markdown table."""
-    lines = ["| terms | start noise | success (IoU ≥ 0.9) | final IoU | 2D joint error (px) | iterations | ms / fit |",
+    lines = [f"IoU of the fitted model at the true pose (the ceiling): {results[0]['ceiling_iou']:.3f}", "",
+             "| terms | start noise | success (IoU ≥ 0.9) | final IoU | 2D joint error (px) | iterations | ms / fit |",
              "|---|---|---|---|---|---|---|"]
     for r in results:
         lines.append(f"| {r['terms']} | {r['noise_deg']}° | {100 * r['success']:.0f} % | {r['iou']:.3f} | "
@@ -99,6 +112,7 @@ def basin(quick: bool):
         out.append(Row("basin", f"fit from {r['noise_deg']}° noise", r["terms"], f"{r['runs']} fits, 640x480",
                        median_ms=r["ms"], repeats=r["runs"],
                        accuracy={"success": r["success"], "iou": round(r["iou"], 4),
+                                 "ceiling_iou": round(r["ceiling_iou"], 4),
                                  "joint_px": round(r["joint_px"], 2), "iterations": r["iterations"]}))
     return out
 
