@@ -217,6 +217,10 @@ class BodyModel:
 
     def rest_pose(self) -> np.ndarray:
         """Upright at the world origin, feet on y = 0, facing +z, arms slightly away from the body."""
+        return self._rest.copy()
+
+    @cached_property
+    def _rest(self) -> np.ndarray:
         x = np.zeros(len(self.param_names))
         for d in (d for p in self.parts for d in p.dofs):
             x[self.index[d.name]] = d.rest

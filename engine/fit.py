@@ -130,15 +130,16 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
         k = cols.size
         energy, g, H, parts = 0.0, np.zeros(k), np.zeros((k, k)), {}
         contributions = []
+        kin = model.kinematics(x)
         for cam, obs in zip(cams, observations):
-            view = lk.view_model(model, x, cam, cols)
+            view = lk.view_model(model, x, cam, cols, kin)
             for name in terms:
                 if name == "area":
                     contributions.append((name, lk.area(view, obs, sig[name], second_order=area_second_order)))
                 else:
                     contributions.append((name, lk.TERMS[name](view, obs, sig[name])))
         if penetration:
-            contributions.append(("penetration", non_penetration(model, x, model.kinematics(x), cols)))
+            contributions.append(("penetration", non_penetration(model, x, kin, cols)))
         if reference is not None:
             contributions.append(("reference", reference_pull(x, reference, cols, reference_sigma)))
         if rest:

@@ -120,9 +120,9 @@ class ModelView:
         return self.projection.jacobian
 
 
-def view_model(model: BodyModel, params, camera: Camera, columns=None) -> ModelView:
+def view_model(model: BodyModel, params, camera: Camera, columns=None, kinematics=None) -> ModelView:
     """Project, rasterise and find what is visible (paper 4.1: frame and z buffers)."""
-    proj = project_model(model, params, camera, columns=columns)
+    proj = project_model(model, params, camera, columns=columns, kinematics=kinematics)
     raster = rasterize(proj.xy, proj.depth, model.triangles, camera.shape, near=camera.near)
     vis = visible_nodes(raster, proj.xy, proj.depth) & proj.in_front
     return ModelView(proj, raster, vis, visible_triangles(vis, model.triangles), model.triangles)

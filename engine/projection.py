@@ -21,7 +21,7 @@ import numpy as np
 
 from silpose.kernels.projection import project_articulated
 
-from .body import BodyModel
+from .body import BodyModel, Kinematics
 from .camera import Camera
 from . import superquadric as sq
 
@@ -39,14 +39,15 @@ class ModelProjection:
 
 
 def project_model(model: BodyModel, params, camera: Camera, *, columns=None,
-                  jacobian: bool = True) -> ModelProjection:
+                  jacobian: bool = True, kinematics: Kinematics | None = None) -> ModelProjection:
     """Project all nodes and, if asked, their analytic Jacobians for ``columns``.
 
-    ``columns`` are parameter indices (default: ``model.estimated``).
+    ``columns`` are parameter indices (default: ``model.estimated``);
+    ``kinematics`` may pass ``model.kinematics(params)`` when the caller has it.
     """
     x = model.check(params)
     cols = np.flatnonzero(model.estimated) if columns is None else np.asarray(columns, dtype=int)
-    kin = model.kinematics(x)
+    kin = kinematics or model.kinematics(x)
     verts = model.mesh(x, kin).vertices
     if not jacobian:
         p = camera.project(verts)
