@@ -21,7 +21,6 @@ both sides (the right side's axes are mirrored).
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -118,19 +117,6 @@ ROOT_DOFS = (
     Dof("root_ry", 1, 1, -2 * np.pi, 2 * np.pi), Dof("root_rx", 0, 1, -np.pi / 2, np.pi / 2),
     Dof("root_rz", 2, 1, -np.pi / 2, np.pi / 2),
 )
-
-
-def _axis_rotation(axis: int, angle: float) -> np.ndarray:
-    c, s = math.cos(angle), math.sin(angle)
-    if axis == 0:
-        return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
-    if axis == 1:
-        return np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]])
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
-
-
-def _cross(a, b) -> list:
-    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 
 
 @dataclass(frozen=True)
@@ -282,6 +268,23 @@ class BodyModel:
             raise ValueError("body parts must list the root first and parents before children")
         return chain, np.array(tparam), np.array(tpart, dtype=np.int32)
 
+    @cached_property
+    def _twist_layout(self):
+        """Index arrays of the rotational twists (param, axis, sign, slot) and of the offsets'."""
+        chain, tparam, _ = self._chain
+        rot, off, k = [], [], 3
+        for _, parent, _, props, dofs in chain:
+            for p, comp, coef in props:
+                off.append((k, comp, coef))
+                k += 1
+            for p, axis, sign in dofs:
+                rot.append((p, axis, sign, k))
+                k += 1
+        rot = np.array(rot, dtype=np.float64).T
+        off = np.array(off, dtype=np.float64).reshape(-1, 3).T
+        return (rot[0].astype(int), rot[1].astype(int), rot[2], rot[3].astype(int),
+                off[0].astype(int), off[1].astype(int), off[2])
+
     def kinematics(self, params) -> Kinematics:
         """Forward kinematics A(x_a, x_i) and the twist of every kinematic parameter.
 
@@ -291,15 +294,28 @@ class BodyModel:
         constant velocity. Stacking (ω, v0) per parameter gives all node
         Jacobians in one kernel (:func:`silpose.engine.projection.project_model`).
         A proportion shared by the left and right joints has one twist per side.
+        The elementary rotations and the twists are formed vectorised; only the
+        chain of 3×3 products runs in Python, one per rotational parameter.
         """
         x = np.asarray(params, dtype=np.float64)
         chain, tparam, tpart = self._chain
+        r_param, r_axis, r_sign, r_slot, o_slot, o_comp, o_coef = self._twist_layout
+        angle = r_sign * x[r_param]
+        c, s = np.cos(angle), np.sin(angle)
+        rots = np.zeros((angle.size, 3, 3))
+        i1, i2 = np.array([1, 2, 0])[r_axis], np.array([2, 0, 1])[r_axis]
+        idx = np.arange(angle.size)
+        rots[idx, r_axis, r_axis] = 1.0
+        rots[idx, i1, i1] = c
+        rots[idx, i2, i2] = c
+        rots[idx, i1, i2] = -s
+        rots[idx, i2, i1] = s
         n = len(chain)
         Rw = np.empty((n, 3, 3))
         ow = np.empty((n, 3))
-        tw = np.zeros((len(tparam), 6))
-        tw[[0, 1, 2], [3, 4, 5]] = 1.0
-        k = 3
+        before = np.empty((len(tparam), 3, 3))  # frame each twist's axis is taken in
+        origin = np.zeros((len(tparam), 3))     # joint each rotational twist turns about
+        j, k = 0, 3
         for i, parent, offset, props, dofs in chain:
             if parent < 0:
                 R, o = np.eye(3), x[:3].copy()
@@ -308,16 +324,20 @@ class BodyModel:
                 off = offset.copy()
                 for p, comp, coef in props:
                     off[comp] = coef * x[p]
-                    tw[k, 3:] = coef * R[:, comp]
+                    before[k] = R
                     k += 1
                 o = ow[parent] + R @ off
-            for p, axis, sign in dofs:
-                w = R[:, axis] * sign
-                tw[k, :3] = w
-                tw[k, 3:] = _cross(o, w)
-                k += 1
-                R = R @ _axis_rotation(axis, sign * x[p])
+            for _ in dofs:
+                before[k], origin[k] = R, o
+                R = R @ rots[j]
+                j, k = j + 1, k + 1
             Rw[i], ow[i] = R, o
+        tw = np.zeros((len(tparam), 6))
+        tw[[0, 1, 2], [3, 4, 5]] = 1.0
+        w = before[r_slot, :, r_axis] * r_sign[:, None]
+        tw[r_slot, :3] = w
+        tw[r_slot, 3:] = np.cross(origin[r_slot], w)
+        tw[o_slot, 3:] = before[o_slot, :, o_comp] * o_coef[:, None]
         return Kinematics(Rw, ow, tw.T, tparam, tpart)
 
     @cached_property

@@ -23,23 +23,25 @@ _i32_2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
 
 
 @ti.func
-def _pinhole(X: _f64_2, n: ti.i32, R: _f64_2, t: _f64_1, f: _f64_1, near: ti.f64,
-             xy: _f64_2, depth: _f64_1):
-    """Project point n into xy/depth; return its 2×3 Jacobian (zero at or behind ``near``)."""
+def _pinhole(X: _f64_2, n: ti.i32, cam: _f64_1, xy: _f64_2, depth: _f64_1):
+    """Project point n into xy/depth; return its 2×3 Jacobian (zero at or behind ``near``).
+
+    ``cam`` packs R (row-major, 9), t (3), fx, fy, cx, cy and near (17 values):
+    one kernel argument instead of five (each costs launch time)."""
     c = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
     for i in ti.static(range(3)):
-        c[i] = R[i, 0] * X[n, 0] + R[i, 1] * X[n, 1] + R[i, 2] * X[n, 2] + t[i]
+        c[i] = cam[3 * i] * X[n, 0] + cam[3 * i + 1] * X[n, 1] + cam[3 * i + 2] * X[n, 2] + cam[9 + i]
     depth[n] = c[2]
     C = ti.Matrix.zero(ti.f64, 2, 3)
     if c[2] != 0.0:
         iz = 1.0 / c[2]
         u, v = c[0] * iz, c[1] * iz
-        xy[n, 0] = f[0] * u + f[2]
-        xy[n, 1] = f[1] * v + f[3]
-        if c[2] > near:
+        xy[n, 0] = cam[12] * u + cam[14]
+        xy[n, 1] = cam[13] * v + cam[15]
+        if c[2] > cam[16]:
             for j in ti.static(range(3)):
-                C[0, j] = f[0] * iz * (R[0, j] - u * R[2, j])
-                C[1, j] = f[1] * iz * (R[1, j] - v * R[2, j])
+                C[0, j] = cam[12] * iz * (cam[j] - u * cam[6 + j])
+                C[1, j] = cam[13] * iz * (cam[3 + j] - v * cam[6 + j])
     else:
         xy[n, 0] = ti.math.nan
         xy[n, 1] = ti.math.nan
@@ -47,30 +49,28 @@ def _pinhole(X: _f64_2, n: ti.i32, R: _f64_2, t: _f64_1, f: _f64_1, near: ti.f64
 
 
 @ti.kernel
-def _project(X: _f64_2, R: _f64_2, t: _f64_1, f: _f64_1, near: ti.f64, want_jacobian: ti.i32,
-             xy: _f64_2, depth: _f64_1, J: _f64_3):
+def _project(X: _f64_2, cam: _f64_1, want_jacobian: ti.i32, xy: _f64_2, depth: _f64_1, J: _f64_3):
     for n in range(X.shape[0]):
-        C = _pinhole(X, n, R, t, f, near, xy, depth)
+        C = _pinhole(X, n, cam, xy, depth)
         if want_jacobian != 0:
             for r, j in ti.static(ti.ndrange(2, 3)):
                 J[n, r, j] = C[r, j]
 
 
 @ti.kernel
-def _project_articulated(X: _f64_2, R: _f64_2, t: _f64_1, f: _f64_1, near: ti.f64,
-                         point_group: _i32_1, twists: _f64_2, twist_group: _i32_1,
-                         twist_column: _i32_1, moves: _i32_2,
-                         xy: _f64_2, depth: _f64_1, J: _f64_3):
+def _project_articulated(X: _f64_2, cam: _f64_1, point_group: _i32_1, twists: _f64_2,
+                         twist_index: _i32_2, moves: _i32_2, xy: _f64_2, depth: _f64_1, J: _f64_3):
+    """``twist_index`` rows: the group each twist moves, and its output column."""
     for n in range(X.shape[0]):
-        C = _pinhole(X, n, R, t, f, near, xy, depth)
+        C = _pinhole(X, n, cam, xy, depth)
         px, py, pz = X[n, 0], X[n, 1], X[n, 2]
         for k in range(twists.shape[1]):
-            if moves[point_group[n], twist_group[k]] != 0:
+            if moves[point_group[n], twist_index[0, k]] != 0:
                 wx, wy, wz = twists[0, k], twists[1, k], twists[2, k]
                 vx = wy * pz - wz * py + twists[3, k]
                 vy = wz * px - wx * pz + twists[4, k]
                 vz = wx * py - wy * px + twists[5, k]
-                col = twist_column[k]
+                col = twist_index[1, k]
                 for r in ti.static(range(2)):
                     J[n, r, col] += C[r, 0] * vx + C[r, 1] * vy + C[r, 2] * vz
 
@@ -82,9 +82,9 @@ def _points(points) -> np.ndarray:
     return X
 
 
-def _camera(fx, fy, cx, cy, R, t):
-    return (np.ascontiguousarray(R, dtype=np.float64), np.ascontiguousarray(t, dtype=np.float64),
-            np.array([fx, fy, cx, cy], dtype=np.float64))
+def _camera(fx, fy, cx, cy, R, t, near) -> np.ndarray:
+    return np.concatenate([np.asarray(R, np.float64).ravel(), np.asarray(t, np.float64).ravel(),
+                           [fx, fy, cx, cy, near]])
 
 
 def pinhole_project(points, fx, fy, cx, cy, R, t, *, near=1e-3, jacobian=False):
@@ -100,7 +100,7 @@ def pinhole_project(points, fx, fy, cx, cy, R, t, *, near=1e-3, jacobian=False):
     J = np.zeros((n, 2, 3) if jacobian else (1, 2, 3))
     if n:
         runtime.ensure()
-        _project(X, *_camera(fx, fy, cx, cy, R, t), float(near), int(jacobian), xy, depth, J)
+        _project(X, _camera(fx, fy, cx, cy, R, t, near), int(jacobian), xy, depth, J)
     return xy, depth, (J if jacobian else None)
 
 
@@ -140,9 +140,8 @@ def project_articulated(points, fx, fy, cx, cy, R, t, *, point_group, twists, tw
     xy, depth, J = np.empty((n, 2)), np.empty(n), np.zeros((n, 2, max(k, 1)))
     if n:
         runtime.ensure()
-        _project_articulated(X, *_camera(fx, fy, cx, cy, R, t), float(near),
-                             np.ascontiguousarray(point_group, dtype=np.int32), twists,
-                             np.ascontiguousarray(twist_group, dtype=np.int32),
-                             np.ascontiguousarray(cols, dtype=np.int32),
+        index = np.stack([np.asarray(twist_group, np.int32), np.asarray(cols, np.int32)])
+        _project_articulated(X, _camera(fx, fy, cx, cy, R, t, near),
+                             np.ascontiguousarray(point_group, dtype=np.int32), twists, index,
                              np.ascontiguousarray(moves, dtype=np.int32), xy, depth, J)
     return xy, depth, J[:, :, :k]
