@@ -270,11 +270,12 @@ class BodyModel:
 
     @cached_property
     def _twist_layout(self):
-        """Index arrays of the rotational twists (param, axis, sign, slot) and of the offsets'."""
-        chain, tparam, _ = self._chain
+        """Index arrays of the rotational twists (param, axis, sign, slot) and of the
+        proportion twists (slot, component, coefficient), slots as in :attr:`_chain`."""
+        chain, _, _ = self._chain
         rot, off, k = [], [], 3
-        for _, parent, _, props, dofs in chain:
-            for p, comp, coef in props:
+        for *_, props, dofs in chain:
+            for _, comp, coef in props:
                 off.append((k, comp, coef))
                 k += 1
             for p, axis, sign in dofs:

@@ -17,7 +17,6 @@ import numpy as np
 
 from . import likelihood as lk
 from .body import BodyModel
-from .camera import Camera
 from .optimizer import Evaluation, minimize
 from .prior import SIGMA_REFERENCE, non_penetration, reference_pull, rest_prior
 from .render import render_silhouette
