@@ -17,6 +17,7 @@ import numpy as np
 
 from . import likelihood as lk
 from .body import BodyModel
+from .camera import Camera
 from .optimizer import Evaluation, minimize
 from .prior import SIGMA_REFERENCE, non_penetration, reference_pull, rest_prior
 from .render import render_silhouette
@@ -46,6 +47,15 @@ def _views(camera, silhouette):
     return cams, sils
 
 
+def _observation(camera: Camera, silhouette) -> lk.Observation:
+    """The view's :class:`likelihood.Observation`: given (fields already built, reused) or made."""
+    if isinstance(silhouette, lk.Observation):
+        if silhouette.camera is not camera:
+            raise ValueError("an Observation passed as a silhouette must be of the same camera")
+        return silhouette
+    return lk.Observation(camera, silhouette)
+
+
 def iou(a: np.ndarray, b: np.ndarray) -> float:
     union = np.logical_or(a, b).sum()
     return float(np.logical_and(a, b).sum() / union) if union else 1.0
@@ -65,7 +75,9 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
     camera : Camera or list of Camera
         One camera, or the calibrated cameras of one scene; the terms sum over views.
     silhouette : bool (H, W) or list of them
-        Target silhouettes, one per camera, each of that camera's size.
+        Target silhouettes, one per camera, each of that camera's size; or
+        :class:`likelihood.Observation` s, whose distance fields are then
+        reused across fits of the same frame (restarts, start candidates).
     init : (P,) float
         Start; clipped into the limits with a warning if outside.
     terms : sequence of str
@@ -97,7 +109,7 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
     t_start = time.perf_counter()
     terms = lk.check_terms(terms)
     cams, sils = _views(camera, silhouette)
-    observations = [lk.Observation(c, s) for c, s in zip(cams, sils)]
+    observations = [_observation(c, s) for c, s in zip(cams, sils)]
     x0 = np.asarray(init, dtype=np.float64)
     if x0.shape != (len(model.param_names),):
         raise ValueError(f"init must have shape ({len(model.param_names)},), got {x0.shape}")
@@ -157,7 +169,7 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
                    callback=callback)
     t_opt = time.perf_counter() - t_opt
     x = full(res.x)
-    score = float(np.mean([iou(render_silhouette(model, x, c), s) for c, s in zip(cams, sils)]))
+    score = float(np.mean([iou(render_silhouette(model, x, o.camera), o.silhouette) for o in observations]))
     timings = {"fields_ms": 1e3 * t_fields, "optimize_ms": 1e3 * t_opt,
                "evaluations": len(res.history) + 1,
                "total_ms": 1e3 * (time.perf_counter() - t_start)}

@@ -40,6 +40,7 @@ import numpy as np
 
 from silpose.engine import BodyModel, Camera, draw_overlay, render_silhouette
 from silpose.engine.fit import FitResult, fit_frame
+from silpose.engine.likelihood import Observation
 from silpose.engine.silhouette import SilhouetteExtractor, Subject, smooth_silhouette
 
 from .cli import UserError
@@ -144,7 +145,6 @@ class Tracker:
         sigma[3:6] = config.reference_sigma_root_deg * D
         self._reference_sigma = sigma
 
-
     # ------------------------------------------------------------------ one frame
     def step(self, index: int, image: np.ndarray) -> Step:
         """Extract, smooth, predict, fit, check and if needed recover or restart, for one frame."""
@@ -172,20 +172,21 @@ class Tracker:
             self.lose()
             return Step(index, "no_person", "none", np.zeros_like(raw), None, subject, 0, timings)
         mask = smooth_silhouette(raw, self.config.smoothing)
+        target = Observation(self.camera, mask)  # its distance field serves every fit of the frame
         lap("smooth")
         fits: list[FitResult] = []
         if tracking:
             mode = "track"
-            best = self._fit(mask, prediction, fits, reference=prediction)
+            best = self._fit(target, prediction, fits, reference=prediction)
             restarts = 0
             if self.failed(best):
                 starts = self._perturbed(prediction, index) + [self.good[-1][1]]
-                best = max([best] + [self._fit(mask, s, fits, reference=prediction)
+                best = max([best] + [self._fit(target, s, fits, reference=prediction)
                                      for s in starts], key=_iou_key)
                 restarts = len(starts)
         else:
             mode = "start"
-            best = self.start(mask, fits)
+            best = self.start(target, fits)
             restarts = 0
         distance = sum(r.timings.get("fields_ms", 0.0) for r in fits)
         lap("fit")
@@ -238,10 +239,10 @@ class Tracker:
             return res.energy > self.config.energy_jump * max(statistics.median(self.energies), 1e-9)
         return False
 
-    def _fit(self, mask, init, fits: list, iterations: int | None = None, *,
+    def _fit(self, target: Observation, init, fits: list, iterations: int | None = None, *,
              reference=None) -> FitResult:
         init = np.clip(init, *self.model.limits)  # a previous fit may end a hair past a bound
-        res = fit_frame(self.model, self.camera, mask, init, terms=self.config.terms,
+        res = fit_frame(self.model, self.camera, target, init, terms=self.config.terms,
                         max_iterations=iterations or self.config.max_iterations,
                         reference=reference if self.config.reference else None,
                         reference_sigma=self._reference_sigma, rest=self.config.rest_prior)
@@ -257,15 +258,15 @@ class Tracker:
         lo, hi = self.model.limits
         return [np.clip(x + rng.normal(0.0, 1.0, x.shape) * sigma, lo, hi) for _ in range(cfg.restarts)]
 
-    def start(self, mask: np.ndarray, fits: list) -> FitResult:
+    def start(self, target: Observation, fits: list) -> FitResult:
         """The first fit of a track: from ``init`` if given (once), else the automatic start."""
         if self.init is not None:
             init, self.init = self.init, None
-            return self._fit(mask, init, fits, reference=init)
-        candidates = self.start_candidates(mask)
-        quick = sorted((self._fit(mask, x, fits, self.config.start_iterations) for x in candidates),
+            return self._fit(target, init, fits, reference=init)
+        candidates = self.start_candidates(target.silhouette)
+        quick = sorted((self._fit(target, x, fits, self.config.start_iterations) for x in candidates),
                        key=_iou_key, reverse=True)
-        return max([self._fit(mask, q.params, fits, reference=q.params)
+        return max([self._fit(target, q.params, fits, reference=q.params)
                     for q in quick[: self.config.start_refine]], key=_iou_key)
 
     def start_candidates(self, mask: np.ndarray) -> list[np.ndarray]:
