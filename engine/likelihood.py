@@ -123,7 +123,8 @@ class ModelView:
 def view_model(model: BodyModel, params, camera: Camera, columns=None, kinematics=None) -> ModelView:
     """Project, rasterise and find what is visible (paper 4.1: frame and z buffers)."""
     proj = project_model(model, params, camera, columns=columns, kinematics=kinematics)
-    raster = rasterize(proj.xy, proj.depth, model.triangles, camera.shape, near=camera.near)
+    raster = rasterize(proj.xy, proj.depth, model.triangles, camera.shape, near=camera.near,
+                       cull=1)  # back faces: closed parts, counter-clockwise seen from outside
     vis = visible_nodes(raster, proj.xy, proj.depth) & proj.in_front
     return ModelView(proj, raster, vis, visible_triangles(vis, model.triangles), model.triangles)
 

@@ -22,10 +22,11 @@ _PALETTE = np.array([  # BGR, one per part (cycled)
 
 
 def rasterize_model(model: BodyModel, params, camera: Camera) -> Raster:
-    """The model's z-buffer and triangle-id buffer in ``camera``."""
+    """The model's z-buffer and triangle-id buffer in ``camera`` (front faces only: the parts
+    are closed and wound counter-clockwise seen from outside, so this is the same picture)."""
     verts = model.mesh(model.check(params)).vertices
     proj = camera.project(verts)
-    return rasterize(proj.xy, proj.depth, model.triangles, camera.shape, near=camera.near)
+    return rasterize(proj.xy, proj.depth, model.triangles, camera.shape, near=camera.near, cull=1)
 
 
 def render_silhouette(model: BodyModel, params, camera: Camera) -> np.ndarray:

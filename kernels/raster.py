@@ -75,13 +75,15 @@ def _edge(ax: ti.f32, ay: ti.f32, bx: ti.f32, by: ti.f32):
 @ti.func
 def _draw(x0: ti.f32, y0: ti.f32, w0: ti.f32, x1: ti.f32, y1: ti.f32, w1: ti.f32,
           x2: ti.f32, y2: ti.f32, w2: ti.f32, tid: ti.i32, keys: ti.template(),
-          height: ti.i32, width: ti.i32):
-    """Scan one triangle (vertices in front of the near plane, ``w`` = 1/z) into ``keys``."""
+          height: ti.i32, width: ti.i32, cull: ti.f32):
+    """Scan one triangle (vertices in front of the near plane, ``w`` = 1/z) into ``keys``.
+
+    A triangle whose signed area has the sign of ``cull`` (±1; 0 culls nothing) is skipped."""
     o0x, o0y, d0x, d0y, s0, t0 = _edge(x1, y1, x2, y2)   # opposite vertex 0
     o1x, o1y, d1x, d1y, s1, t1 = _edge(x2, y2, x0, y0)   # opposite vertex 1
     o2x, o2y, d2x, d2y, s2, t2 = _edge(x0, y0, x1, y1)   # opposite vertex 2
     twice_area = s2 * (d2x * (y2 - o2y) - d2y * (x2 - o2x))
-    if twice_area != 0.0:
+    if twice_area != 0.0 and twice_area * cull <= 0.0:
         flip = ti.f32(1.0)
         if twice_area < 0.0:        # clockwise in the axes: flip every edge so the inside is > 0
             flip = -1.0
@@ -121,7 +123,7 @@ def _cut(xa: ti.f32, ya: ti.f32, za: ti.f32, xb: ti.f32, yb: ti.f32, zb: ti.f32,
 
 @ti.kernel
 def _raster(xy: ti.types.ndarray(dtype=ti.f32, ndim=2), z: ti.types.ndarray(dtype=ti.f32, ndim=1),
-            tri: ti.types.ndarray(dtype=ti.i32, ndim=2), near: ti.f32,
+            tri: ti.types.ndarray(dtype=ti.i32, ndim=2), near: ti.f32, cull: ti.f32,
             keys: ti.types.ndarray(dtype=ti.i64, ndim=2)):
     height, width = keys.shape[0], keys.shape[1]
     for t in range(tri.shape[0]):
@@ -130,7 +132,7 @@ def _raster(xy: ti.types.ndarray(dtype=ti.f32, ndim=2), z: ti.types.ndarray(dtyp
             + ti.cast(z[i2] < near, ti.i32)
         if behind == 0:
             _draw(xy[i0, 0], xy[i0, 1], 1.0 / z[i0], xy[i1, 0], xy[i1, 1], 1.0 / z[i1],
-                  xy[i2, 0], xy[i2, 1], 1.0 / z[i2], t, keys, height, width)
+                  xy[i2, 0], xy[i2, 1], 1.0 / z[i2], t, keys, height, width, cull)
         elif behind < 3:
             # rotate (i0, i1, i2) -> (a, b, c), keeping the winding, so that a is
             # the odd one out: the only vertex behind (behind == 1) or in front (2)
@@ -146,12 +148,12 @@ def _raster(xy: ti.types.ndarray(dtype=ti.f32, ndim=2), z: ti.types.ndarray(dtyp
             wn = 1.0 / near
             if behind == 2:     # a in front: one triangle (a, ab, ac)
                 _draw(xy[a, 0], xy[a, 1], 1.0 / z[a], abx, aby, wn, acx, acy, wn,
-                      t, keys, height, width)
+                      t, keys, height, width, 0.0)
             else:               # a behind: the quad (ab, b, c, ac) as two triangles
                 _draw(abx, aby, wn, xy[b, 0], xy[b, 1], 1.0 / z[b], xy[c, 0], xy[c, 1],
-                      1.0 / z[c], t, keys, height, width)
+                      1.0 / z[c], t, keys, height, width, 0.0)
                 _draw(abx, aby, wn, xy[c, 0], xy[c, 1], 1.0 / z[c], acx, acy, wn,
-                      t, keys, height, width)
+                      t, keys, height, width, 0.0)
 
 
 @ti.kernel
@@ -253,7 +255,7 @@ def _triangles(triangles, n: int) -> np.ndarray:
 # --------------------------------------------------------------------------- API
 
 
-def rasterize(xy, depth, triangles, shape, *, near: float = 1e-3) -> Raster:
+def rasterize(xy, depth, triangles, shape, *, near: float = 1e-3, cull: int = 0) -> Raster:
     """Rasterise triangles into a z-buffer and a triangle-id buffer.
 
     Parameters
@@ -266,12 +268,18 @@ def rasterize(xy, depth, triangles, shape, *, near: float = 1e-3) -> Raster:
     depth : float (N,)
         Camera-frame ``z`` of each vertex (positive in front of the camera).
     triangles : int (T, 3)
-        Vertex indices. Both windings are drawn (no back-face culling: the
-        silhouette is what matters).
+        Vertex indices. Both windings are drawn unless ``cull`` says otherwise.
     shape : (H, W)
         Image size.
     near : float
         Near plane ``z = near > 0``.
+    cull : {0, 1, -1}
+        Skip the triangles whose :func:`signed_area` has this sign (0: draw
+        all). For a closed mesh wound counter-clockwise seen from outside (as
+        ``engine.superquadric``), back faces have positive signed area in the
+        image, so ``cull=1`` draws only front faces: the same mask and
+        z-buffer (a back face always lies behind a front face of its part) for
+        half the work. Triangles cut by the near plane are never culled.
 
     Returns
     -------
@@ -314,6 +322,8 @@ def rasterize(xy, depth, triangles, shape, *, near: float = 1e-3) -> Raster:
     """
     if not near > 0 or not np.isfinite(near):
         raise ValueError(f"near must be a positive finite number, got {near}")
+    if cull not in (0, 1, -1):
+        raise ValueError(f"cull must be 0, 1 or -1, got {cull!r}")
     height, width = (int(s) for s in shape)
     if height <= 0 or width <= 0:
         raise ValueError(f"shape must be a positive (H, W), got {tuple(shape)}")
@@ -326,7 +336,7 @@ def rasterize(xy, depth, triangles, shape, *, near: float = 1e-3) -> Raster:
     out_id = np.full((height, width), -1, np.int32)
     if len(triangles):
         _raster(np.ascontiguousarray(xy, np.float32), np.ascontiguousarray(depth, np.float32),
-                np.ascontiguousarray(triangles, np.int32), float(near), keys)
+                np.ascontiguousarray(triangles, np.int32), float(near), float(cull), keys)
         # only the box around the vertices can hold keys, unless near-plane
         # clipping may have made new vertices: then decode everything
         if depth.min() >= near:

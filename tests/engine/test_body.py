@@ -158,3 +158,16 @@ def test_default_proportions_match_the_parts_rest_offsets(model):
     for part in model.parts:
         for name, comp, coef in part.proportions:
             assert coef * x[model.index[name]] == pytest.approx(part.offset[comp]), (part.name, name)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_back_face_culling_keeps_the_picture(model, seed):
+    from silpose.kernels import rasterize
+
+    x = random_pose(model, np.random.default_rng(seed))
+    cam = Camera.look_at((0.4, 1.3, 4.5), (0, 0.9, 0), width=320, height=240)
+    p = cam.project(model.mesh(x).vertices)
+    full = rasterize(p.xy, p.depth, model.triangles, cam.shape)
+    front = rasterize(p.xy, p.depth, model.triangles, cam.shape, cull=1)
+    assert np.array_equal(full.mask, front.mask)
+    np.testing.assert_allclose(full.depth[full.mask], front.depth[full.mask], rtol=1e-6)

@@ -218,3 +218,17 @@ def test_visible_nodes_matches_numpy_rule(body, tol):
     nv = R.visible_nodes(r, xy, z, tol=tol)
     np.testing.assert_array_equal(R.visible_triangles(nv, tri), nv[tri].all(1))
     assert R.visible_nodes(r, np.zeros((0, 2)), np.zeros(0)).shape == (0,)
+
+
+def test_cull_skips_one_winding_only():
+    xy = np.array([[2.0, 2.0], [20.0, 3.0], [5.0, 18.0]])
+    z = np.ones(3)
+    ccw, cw = np.array([[0, 1, 2]]), np.array([[0, 2, 1]])
+    area = R.signed_area(xy, ccw)[0]
+    for tri, sign in ((ccw, np.sign(area)), (cw, -np.sign(area))):
+        full = R.rasterize(xy, z, tri, (24, 24)).mask
+        assert full.any()
+        assert not R.rasterize(xy, z, tri, (24, 24), cull=int(sign)).mask.any()
+        assert np.array_equal(R.rasterize(xy, z, tri, (24, 24), cull=-int(sign)).mask, full)
+    with pytest.raises(ValueError, match="cull"):
+        R.rasterize(xy, z, ccw, (24, 24), cull=2)

@@ -102,6 +102,30 @@ def rasterize_rows(quick: bool) -> list[Row]:
         notes={"cv2.fillConvexPoly": "coverage only (Python loop over triangles), edge-inclusive"})
 
 
+@suite("kernels")
+def rasterize_body_rows(quick: bool) -> list[Row]:
+    """The default body model as the fit renders it: back faces culled (same mask, half the work)."""
+    from silpose.engine import BodyModel, Camera
+    from silpose.kernels import raster
+
+    model = BodyModel.default()
+    cam = Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=SHAPE[1], height=SHAPE[0])
+    x = model.pose(l_elbow=0.8, r_shoulder_z=0.9, l_hip_x=0.4, l_knee=0.5, root_ry=0.3)
+    p = cam.project(model.mesh(x).vertices)
+    tris = model.triangles
+    ours = raster.rasterize(p.xy, p.depth, tris, SHAPE, cull=1).mask
+    same = bool((ours == raster.rasterize(p.xy, p.depth, tris, SHAPE).mask).all())
+    peer = fill_poly(p.xy, tris, SHAPE)
+    return compare("kernels", "rasterize default body", f"{len(tris)} tris, 640x480", {
+        "silpose.rasterize (cull=1)": lambda: raster.rasterize(p.xy, p.depth, tris, SHAPE, cull=1),
+        "silpose.rasterize (no culling)": lambda: raster.rasterize(p.xy, p.depth, tris, SHAPE),
+        "cv2.fillConvexPoly": lambda: fill_poly(p.xy, tris, SHAPE),
+    }, repeats=3 if quick else 15,
+        accuracy={"silpose.rasterize (cull=1)": {"iou_vs_cv2": round(iou(ours, peer), 5),
+                                                 "mask_equal_to_unculled": same}},
+        notes={"cv2.fillConvexPoly": "coverage only (Python loop over triangles), edge-inclusive"})
+
+
 def _field(shape=SHAPE):
     """A smooth distance-like field: distance to an ellipse-shaped blob."""
     yy, xx = np.mgrid[: shape[0], : shape[1]]
