@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from silpose.engine import BodyModel, render_silhouette
+from silpose.engine import BodyModel, draw_model, render_silhouette
 from silpose.engine.fit import FitResult
 from silpose.engine.silhouette import SilhouetteExtractor
 from silpose.tracking import read_log
@@ -46,6 +46,22 @@ class Edited:
             if f.index == self.interrupt_at:
                 raise KeyboardInterrupt
             yield Frame(f.index, f.time_s, self.demo.background.copy()) if f.index in self.empty else f
+
+
+class Crowded:
+    """The demo with a second, nearer person standing still on the left of the walker."""
+
+    def __init__(self, demo):
+        self.demo, self.name, self.fps, self.size = demo, "crowded demo", demo.fps, demo.size
+        self.camera, self.background = demo.camera, demo.background
+        self.other = MODEL.pose(root_tx=-1.6, root_tz=1.2, l_shoulder_z=0.5, r_shoulder_z=0.4)
+
+    def __len__(self):
+        return len(self.demo)
+
+    def __iter__(self):
+        for f in self.demo:
+            yield Frame(f.index, f.time_s, draw_model(MODEL, self.other, self.camera, background=f.image))
 
 
 def fit(iou_value, energy=1.0):
@@ -190,3 +206,26 @@ def test_demo_tracked_with_the_automatic_start_meets_the_targets(tmp_path):
     assert summary.frames == 30 and summary.no_person == 0
     assert summary.mean_iou >= 0.9
     assert summary.joint_2d_px <= 5.0
+
+
+def test_with_two_people_the_tracker_keeps_to_its_subject(tmp_path):
+    demo = DemoSource(frames=4)
+    crowd = Crowded(demo)
+    other = render_silhouette(MODEL, crowd.other, demo.camera)
+    walker = [render_silhouette(demo.model, demo.truth(i), demo.camera) for i in range(4)]
+    # no roi: the largest person-sized component, here the nearer bystander
+    tr = Tracker(MODEL, demo.camera, SilhouetteExtractor(demo.background), config=QUICK_START,
+                 init=truth_pose(demo, 0))
+    first = tr.step(0, next(iter(crowd)).image)
+    assert first.subject.candidates == 2 and iou(first.silhouette, other) > 0.8
+    # a roi on the walker picks it, and the prediction keeps to it frame after frame
+    ys, xs = np.nonzero(walker[0])
+    roi = (int(xs.min()), int(ys.min()), int(np.ptp(xs)) + 1, int(np.ptp(ys)) + 1)
+    track(crowd, tmp_path / "crowd.mcap", roi=roi, init=truth_pose(demo, 0), progress=False,
+          config=QUICK_START)
+    frames = list(read_log(tmp_path / "crowd.mcap", images=["silhouette"]))
+    assert len(frames) == 4
+    for f in frames:
+        assert f.fit["subject"]["candidates"] == 2 and f.fit["subject"]["reason"]
+        assert iou(f.silhouette, walker[f.index]) > 0.9 and iou(f.silhouette, other) < 0.05
+        assert f.fit["iou"] > 0.85
