@@ -15,8 +15,9 @@ processing. :class:`Tracker` supplies both around
 4. *detect failure*, an IoU of model and silhouette below
    ``iou_threshold`` or an energy far above the running median of the good
    frames, and *recover* by restarting from a few perturbed predictions and
-   from the last good pose; the best wins, and a frame that still fails is
-   logged ``failed``;
+   from the last good pose; the best wins (``recovered`` when a restart won),
+   and a frame that still fails is logged ``failed``. A weak but not failed
+   fit (IoU below ``retry_iou``) tries the same restarts;
 5. with no track yet (the first frame, after the person left, after
    ``reinit_after`` failures in a row) *start* automatically: an upright body
    stood where the silhouette's box meets the floor, fitted at several
@@ -73,6 +74,7 @@ class TrackerConfig:
     smoothing: float | None = None          #: skeleton pruning threshold (None: automatic)
     min_area: int = 300                     #: px; a smaller subject counts as no person
     iou_threshold: float = 0.75             #: a fit below this IoU has failed
+    retry_iou: float = 0.88                 #: below this IoU the restarts are tried too (the best fit wins)
     energy_jump: float = 4.0                #: ... as has one above this × the running median
     energy_window: int = 15                 #: good frames in the running median
     restarts: int = 3                       #: perturbed predictions tried on a failure
@@ -177,23 +179,24 @@ class Tracker:
         fits: list[FitResult] = []
         if tracking:
             mode = "track"
-            best = self._fit(target, prediction, fits, reference=prediction)
-            restarts = 0
-            if self.failed(best):
+            first = self._fit(target, prediction, fits, reference=prediction)
+            best, restarts = first, 0
+            if self.failed(first) or first.iou < self.config.retry_iou:
                 starts = self._perturbed(prediction, index) + [self.good[-1][1]]
-                best = max([best] + [self._fit(target, s, fits, reference=prediction)
-                                     for s in starts], key=_iou_key)
+                best = max([first] + [self._fit(target, s, fits, reference=prediction)
+                                      for s in starts], key=_iou_key)
                 restarts = len(starts)
+            recovered = best is not first
         else:
             mode = "start"
             best = self.start(target, fits)
-            restarts = 0
+            restarts, recovered = 0, False
         distance = sum(r.timings.get("fields_ms", 0.0) for r in fits)
         lap("fit")
         timings["fit"] -= distance
         timings["distance"] = distance
         self._fitted = True
-        status = self._judge(index, best, recovered=restarts > 0)
+        status = self._judge(index, best, recovered=recovered)
         return Step(index, status, mode, mask, best, subject, restarts, timings)
 
     def _judge(self, index: int, best: FitResult, *, recovered: bool) -> str:
