@@ -59,20 +59,32 @@ def _project(X: _f64_2, cam: _f64_1, want_jacobian: ti.i32, xy: _f64_2, depth: _
 
 @ti.kernel
 def _project_articulated(X: _f64_2, cam: _f64_1, point_group: _i32_1, twists: _f64_2,
-                         twist_index: _i32_2, moves: _i32_2, xy: _f64_2, depth: _f64_1, J: _f64_3):
-    """``twist_index`` rows: the group each twist moves, and its output column."""
+                         active: _i32_2, columns: _i32_1, xy: _f64_2, depth: _f64_1, J: _f64_3):
+    """``active[g]``: how many twists move group g, then their indices; ``columns``: each
+    twist's output column. Only a point's own twists are visited."""
     for n in range(X.shape[0]):
         C = _pinhole(X, n, cam, xy, depth)
         px, py, pz = X[n, 0], X[n, 1], X[n, 2]
-        for k in range(twists.shape[1]):
-            if moves[point_group[n], twist_index[0, k]] != 0:
-                wx, wy, wz = twists[0, k], twists[1, k], twists[2, k]
-                vx = wy * pz - wz * py + twists[3, k]
-                vy = wz * px - wx * pz + twists[4, k]
-                vz = wx * py - wy * px + twists[5, k]
-                col = twist_index[1, k]
-                for r in ti.static(range(2)):
-                    J[n, r, col] += C[r, 0] * vx + C[r, 1] * vy + C[r, 2] * vz
+        g = point_group[n]
+        for j in range(active[g, 0]):
+            k = active[g, j + 1]
+            wx, wy, wz = twists[0, k], twists[1, k], twists[2, k]
+            vx = wy * pz - wz * py + twists[3, k]
+            vy = wz * px - wx * pz + twists[4, k]
+            vz = wx * py - wy * px + twists[5, k]
+            col = columns[k]
+            for r in ti.static(range(2)):
+                J[n, r, col] += C[r, 0] * vx + C[r, 1] * vy + C[r, 2] * vz
+
+
+def _active(moves, twist_group) -> np.ndarray:
+    """(G, 1 + T) int32: per group, the number of twists that move it, then their indices."""
+    moving = np.asarray(moves)[:, np.asarray(twist_group)] != 0          # (G, T)
+    table = np.zeros((moving.shape[0], 1 + moving.shape[1]), np.int32)
+    table[:, 0] = moving.sum(1)
+    order = np.argsort(~moving, axis=1, kind="stable")                   # moving twists first
+    table[:, 1:] = order
+    return table
 
 
 def _points(points) -> np.ndarray:
@@ -140,8 +152,8 @@ def project_articulated(points, fx, fy, cx, cy, R, t, *, point_group, twists, tw
     xy, depth, J = np.empty((n, 2)), np.empty(n), np.zeros((n, 2, max(k, 1)))
     if n:
         runtime.ensure()
-        index = np.stack([np.asarray(twist_group, np.int32), np.asarray(cols, np.int32)])
         _project_articulated(X, _camera(fx, fy, cx, cy, R, t, near),
-                             np.ascontiguousarray(point_group, dtype=np.int32), twists, index,
-                             np.ascontiguousarray(moves, dtype=np.int32), xy, depth, J)
+                             np.ascontiguousarray(point_group, dtype=np.int32), twists,
+                             _active(moves, twist_group), np.ascontiguousarray(cols, dtype=np.int32),
+                             xy, depth, J)
     return xy, depth, J[:, :, :k]
