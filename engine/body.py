@@ -61,11 +61,7 @@ PROPORTIONS = (
 )
 
 
-def _limb(side: str, *rest):
-    return side + "_" + rest[0]
-
-
-def _sides():
+def _default_parts():
     """The default body, close to H-Anim proportions (about 1.8 m tall)."""
     parts = [
         Part("pelvis", None, "root", (0, 0, 0), (), (0, 0, 0), (0.15, 0.10, 0.11, 0.6, 0.8, 0, 0, 0, 0)),
@@ -163,7 +159,7 @@ class BodyModel:
     @classmethod
     def default(cls, rings: int = 15, segments: int = 24) -> "BodyModel":
         """The default 17-part body; ``rings × segments + 2`` nodes per part (6,154 by default)."""
-        return cls(_sides(), rings, segments)
+        return cls(_default_parts(), rings, segments)
 
     def with_resolution(self, rings: int, segments: int) -> "BodyModel":
         return BodyModel(self.parts, rings, segments, self.estimated.copy())

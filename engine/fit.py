@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from functools import partial
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -131,6 +132,10 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
             o.distance  # noqa: B018  (built once per frame, reused by every evaluation)
     t_fields = time.perf_counter() - t_fields
 
+    term_fns = {name: lk.TERMS[name] for name in terms}
+    if "area" in term_fns:
+        term_fns["area"] = partial(lk.area, second_order=area_second_order)
+
     def full(xe):
         x = x0.copy()
         x[cols] = xe
@@ -142,13 +147,9 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
         energy, g, H, parts = 0.0, np.zeros(k), np.zeros((k, k)), {}
         contributions = []
         kin = model.kinematics(x)
-        for cam, obs in zip(cams, observations):
-            view = lk.view_model(model, x, cam, cols, kin)
-            for name in terms:
-                if name == "area":
-                    contributions.append((name, lk.area(view, obs, sig[name], second_order=area_second_order)))
-                else:
-                    contributions.append((name, lk.TERMS[name](view, obs, sig[name])))
+        for obs in observations:
+            view = lk.view_model(model, x, obs.camera, cols, kin)
+            contributions += [(name, term(view, obs, sig[name])) for name, term in term_fns.items()]
         if penetration:
             contributions.append(("penetration", non_penetration(model, x, kin, cols)))
         if reference is not None:

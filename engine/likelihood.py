@@ -36,13 +36,13 @@ from functools import cached_property
 import cv2
 import numpy as np
 
-from silpose.kernels import (Raster, accumulate, distance_transform, gauss_newton, march, rasterize,
-                             sample_field,
+from silpose.kernels import (Raster, accumulate, distance_transform, gauss_newton, march, sample_field,
                              signed_area, visible_nodes, visible_triangles)
 
 from .body import BodyModel
 from .camera import Camera
 from .projection import ModelProjection, project_model
+from .render import rasterize_nodes
 
 #: Default σ of each term: area relative to S_g; attraction and explanation in
 #: pixels; inside in silhouette units (0..1).
@@ -123,8 +123,7 @@ class ModelView:
 def view_model(model: BodyModel, params, camera: Camera, columns=None, kinematics=None) -> ModelView:
     """Project, rasterise and find what is visible (paper 4.1: frame and z buffers)."""
     proj = project_model(model, params, camera, columns=columns, kinematics=kinematics)
-    raster = rasterize(proj.xy, proj.depth, model.triangles, camera.shape, near=camera.near,
-                       cull=1)  # back faces: closed parts, counter-clockwise seen from outside
+    raster = rasterize_nodes(model, proj.xy, proj.depth, camera)
     vis = visible_nodes(raster, proj.xy, proj.depth) & proj.in_front
     return ModelView(proj, raster, vis, visible_triangles(vis, model.triangles), model.triangles)
 
@@ -211,50 +210,66 @@ def _psd(M: np.ndarray) -> np.ndarray:
             + np.maximum(l2, 0)[:, None, None] * v[:, :, None] * v[:, None, :])
 
 
+def _sampled(view: ModelView, field: np.ndarray):
+    """``field`` and its derivatives at the nodes in front of the camera where it is non-zero.
+
+    Returns (nodes, value, grad, hess, w0) with w0 = 1/N, N all the model's nodes
+    (a constant, so that σ does not depend on the mesh resolution); None when no
+    node is in front. Nodes where the field vanishes (inside the silhouette, for
+    D) add nothing to a term or its derivatives and are dropped here.
+    """
+    nodes = np.flatnonzero(view.projection.in_front)
+    if nodes.size == 0:
+        return None
+    value, grad, hess = sample_field(field, view.projection.xy[nodes])
+    keep = value != 0
+    return nodes[keep], value[keep], grad[keep], hess[keep], 1.0 / view.projection.in_front.size
+
+
+def _squared(view: ModelView, field: np.ndarray, sigma: float) -> Term:
+    """(1/2σ²)(1/N) Σ_i f(r_i)² with its Gauss–Newton gradient and Hessian.
+
+    One residual row per node: df/dx = ∇fᵀ J_i.
+    """
+    sampled = _sampled(view, field)
+    if sampled is None:
+        return Term.zero(view.n_columns)
+    nodes, value, grad, _, w0 = sampled
+    w = _scale(sigma) * w0
+    g, H = gauss_newton(np.einsum("nrk,nr->nk", view.J[nodes], grad), value)
+    return Term(w * float((value**2).sum()), 2 * w * g, 2 * w * H)
+
+
 def attraction(view: ModelView, obs: Observation, sigma: float, *, power: int = ATTRACTION_POWER) -> Term:
     """e_s = (1/2σ²) (1/N) Σ_i D(r_i)^p, eq. 9–10, with g of eq. 12 and H of eq. 13.
 
     ``power=1`` is the paper's e_si = D(r_i), with H = Σ Jᵀ ∂²D/∂r² J (eq. 13);
     ``power=2`` (default) squares it and takes the Gauss–Newton Hessian
     2 Σ Jᵀ∇D∇DᵀJ, which has curvature along every node's pull and converges
-    in far fewer steps. The
-    sum runs over all N nodes in front of the camera, as eq. 9 writes it, not
-    only the visible ones of eq. 12–13: an occluded node must project inside
-    the silhouette too, and leaving visibility out keeps the energy continuous
-    in x. Divided by N so that σ does not depend on the mesh resolution.
-    For ``power=1``, ∂²D/∂r² comes from the sampler's C¹ bicubic; its negative
-    curvature (along ridges of D) is clamped so that H stays positive semi-definite.
+    in far fewer steps. The sum runs over all N nodes in front of the camera,
+    as eq. 9 writes it, not only the visible ones of eq. 12–13: an occluded
+    node must project inside the silhouette too, and leaving visibility out
+    keeps the energy continuous in x. For ``power=1``, ∂²D/∂r² comes from the
+    sampler's C¹ bicubic; its negative curvature (along ridges of D) is clamped
+    so that H stays positive semi-definite.
     """
-    nodes = np.flatnonzero(view.projection.in_front)
-    if nodes.size == 0:
-        return Term.zero(view.n_columns)
-    w = _scale(sigma) / view.projection.in_front.size
-    value, grad, hess = sample_field(obs.distance, view.projection.xy[nodes])
-    out = value != 0  # nodes inside the silhouette add nothing (D = 0, ∇D = 0)
-    nodes, value, grad, hess = nodes[out], value[out], grad[out], hess[out]
-    if power == 1:
-        g, H = accumulate(view.J[nodes], grad, _psd(hess))
-        return Term(w * float(value.sum()), w * g, w * H)
-    if power != 2:
+    if power == 2:
+        return _squared(view, obs.distance, sigma)
+    if power != 1:
         raise ValueError(f"attraction power must be 1 or 2, got {power}")
-    # Gauss–Newton on the residuals D(r_i): one row dD/dx = ∇Dᵀ J_i per node.
-    rows = np.einsum("nrk,nr->nk", view.J[nodes], grad)
-    g, H = gauss_newton(rows, value)
-    return Term(w * float((value**2).sum()), 2 * w * g, 2 * w * H)
+    sampled = _sampled(view, obs.distance)
+    if sampled is None:
+        return Term.zero(view.n_columns)
+    nodes, value, grad, hess, w0 = sampled
+    w = _scale(sigma) * w0
+    g, H = accumulate(view.J[nodes], grad, _psd(hess))
+    return Term(w * float(value.sum()), w * g, w * H)
 
 
 # ----------------------------------------------------------------------------- inside
 def inside(view: ModelView, obs: Observation, sigma: float) -> Term:
     """Deutscher et al. 2000: (1/2σ²) (1/N) Σ_i (1 − S̃(r_i))² over the nodes, Gauss–Newton H."""
-    nodes = np.flatnonzero(view.projection.in_front)
-    if nodes.size == 0:
-        return Term.zero(view.n_columns)
-    w = _scale(sigma) / view.projection.in_front.size
-    value, grad, _ = sample_field(obs.outside, view.projection.xy[nodes])
-    out = value != 0
-    rows = np.einsum("nrk,nr->nk", view.J[nodes[out]], grad[out])
-    g, H = gauss_newton(rows, value[out])
-    return Term(w * float((value**2).sum()), 2 * w * g, 2 * w * H)
+    return _squared(view, obs.outside, sigma)
 
 
 # ----------------------------------------------------------------------------- explanation

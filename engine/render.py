@@ -21,12 +21,19 @@ _PALETTE = np.array([  # BGR, one per part (cycled)
     (100, 180, 200), (80, 160, 180)], dtype=np.float64)
 
 
+def rasterize_nodes(model: BodyModel, xy, depth, camera: Camera) -> Raster:
+    """The z-buffer and triangle-id buffer of the model's projected nodes.
+
+    Front faces only: the parts are closed and wound counter-clockwise seen
+    from outside, so this is the same picture for half the work.
+    """
+    return rasterize(xy, depth, model.triangles, camera.shape, near=camera.near, cull=1)
+
+
 def rasterize_model(model: BodyModel, params, camera: Camera) -> Raster:
-    """The model's z-buffer and triangle-id buffer in ``camera`` (front faces only: the parts
-    are closed and wound counter-clockwise seen from outside, so this is the same picture)."""
-    verts = model.mesh(model.check(params)).vertices
-    proj = camera.project(verts)
-    return rasterize(proj.xy, proj.depth, model.triangles, camera.shape, near=camera.near, cull=1)
+    """The model's z-buffer and triangle-id buffer in ``camera``."""
+    proj = camera.project(model.mesh(model.check(params)).vertices)
+    return rasterize_nodes(model, proj.xy, proj.depth, camera)
 
 
 def render_silhouette(model: BodyModel, params, camera: Camera) -> np.ndarray:
