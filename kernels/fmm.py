@@ -245,6 +245,9 @@ def march(seeds: np.ndarray, values: np.ndarray | float = 0.0, *, stop: float | 
         End the march once the front passes this value: pixels whose value
         would exceed it keep ``+inf`` (and ``nearest == -1``); seeds whose
         initial value exceeds it are ignored. Default: march everywhere.
+    inside : bool (H, W), optional
+        Pixels the front may enter (seeds always count); the others keep
+        ``+inf``. Default: the whole image.
     bucket : float, optional
         Width of the bucket queue's buckets in pixels (module notes).
 

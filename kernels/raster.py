@@ -3,9 +3,9 @@
 Sminchisescu & Telea compute node visibility and the model's area "using the
 frame and z buffers". :func:`rasterize` is that buffer pair: for every pixel the
 depth of the nearest surface and the id of the triangle it belongs to. The other
-functions here are small numpy steps built on it: :func:`visible_nodes`,
-:func:`visible_triangles` (the paper's rule), :func:`triangle_pixel_area` and
-:func:`signed_area` (eq. 2).
+functions here are small steps built on it: :func:`visible_nodes` and
+:func:`visible_triangles` (the paper's rule; Taichi kernels over nodes and
+triangles), :func:`triangle_pixel_area` and :func:`signed_area` (eq. 2; numpy).
 
 Conventions: pixel centres at integer coordinates, ``x`` = column, ``y`` = row
 (OpenCV), ``depth`` = camera-frame ``z`` (positive in front of the camera).

@@ -76,6 +76,7 @@ def cmd_bench(args) -> int:
 def cmd_smooth(args) -> int:
     import cv2
 
+    from silpose.engine.fit import iou as fit_iou
     from silpose.engine.skeleton import skeleton_smoothing, smoothing_panel
 
     image = cv2.imread(args.image, cv2.IMREAD_GRAYSCALE)
@@ -83,8 +84,7 @@ def cmd_smooth(args) -> int:
         raise UserError(f"cannot read image {args.image!r}")
     mask = image > 127
     result = skeleton_smoothing(mask, args.threshold)
-    union = (mask | result.smoothed).sum()
-    iou = (mask & result.smoothed).sum() / union if union else 1.0
+    iou = fit_iou(mask, result.smoothed)
     if not cv2.imwrite(args.output, smoothing_panel(result, mask)):
         raise UserError(f"cannot write image {args.output!r}")
     print(f"threshold {result.threshold:.2f} px; IoU raw->smoothed {iou:.4f}; wrote {args.output}")
@@ -108,7 +108,8 @@ def cmd_track(args) -> int:
     roi = tuple(int(v) for v in _floats(args.roi, 4, "--roi")) if args.roi else None
     if args.image_every < 1:
         raise UserError(f"--image-every must be >= 1, got {args.image_every}")
-    summary = track(source, args.output, init=args.init, camera=camera, roi=roi,
+    summary = track(source, args.output, start=args.start, frames=args.frames,  # logged with the run
+                    init=args.init, camera=camera, roi=roi,
                     background=args.background, images=not args.no_images,
                     image_every=args.image_every)
     print(summary)

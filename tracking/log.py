@@ -85,7 +85,7 @@ FIT_SCHEMA: dict = {
         "iterations": {"type": "integer"},
         "lambda": {"type": "number", "description": "final Levenberg-Marquardt damping"},
         "status": {"type": "string",
-                   "description": "e.g. converged, max_iterations, recovered, failed, lost"},
+                   "description": "e.g. xtol, ftol, max_iterations, recovered, failed, no_person"},
         "iou": {"type": ["number", "null"],
                 "description": "intersection over union of model and observed silhouettes"},
         "timings_ms": {"type": "object", "additionalProperties": {"type": "number"},
@@ -116,7 +116,7 @@ CONFIG_SCHEMA: dict = {
 }
 
 #: Fit statuses counted as tracking failures in :func:`log_summary`.
-FAILURE_STATUSES = frozenset({"failed", "lost"})
+FAILURE_STATUSES = frozenset({"failed"})
 
 
 @dataclass(frozen=True)

@@ -182,7 +182,9 @@ class Tracker:
             first = self._fit(target, prediction, fits, reference=prediction)
             best, restarts = first, 0
             if self.failed(first) or first.iou < self.config.retry_iou:
-                starts = self._perturbed(prediction, index) + [self.good[-1][1]]
+                starts = self._perturbed(prediction, index)
+                if len(self.good) > 1:  # with one good frame the prediction is that pose
+                    starts.append(self.good[-1][1])
                 best = max([first] + [self._fit(target, s, fits, reference=prediction)
                                       for s in starts], key=_iou_key)
                 restarts = len(starts)
@@ -415,18 +417,26 @@ def _metadata(source, model: BodyModel, camera: Camera, config: TrackerConfig, *
     }
 
 
-def _load_background(background, size) -> tuple[np.ndarray, str]:
+def _load_background(background, size) -> np.ndarray:
     if isinstance(background, np.ndarray):
-        image, what = background, "given image"
+        image = background
     else:
         import cv2
 
-        image, what = cv2.imread(os.fspath(background), cv2.IMREAD_COLOR), os.fspath(background)
+        image = cv2.imread(os.fspath(background), cv2.IMREAD_COLOR)
         if image is None:
             raise UserError(f"cannot read background image {background}")
     if (image.shape[1], image.shape[0]) != tuple(size):
         raise UserError(f"background is {image.shape[1]}x{image.shape[0]}, the frames {size[0]}x{size[1]}")
-    return image, what
+    return image
+
+
+def _length(source) -> int | None:
+    """Frames in ``source``, or None when unknown (a video whose container does not say)."""
+    try:
+        return len(source)
+    except TypeError:
+        return None
 
 
 def track(source, output, *, frames: int | None = None, start: int = 0, init=None, camera=None,
@@ -442,7 +452,8 @@ def track(source, output, *, frames: int | None = None, start: int = 0, init=Non
     output
         The ``.mcap`` run log to write.
     frames, start
-        Frames to track and the first one (for a path or ``None``).
+        Frames to track and the first one: applied when opening a path or
+        ``None``; for an opened source only recorded in the log.
     init
         Start pose: a parameter vector or a pose JSON file (else automatic).
     camera
@@ -485,25 +496,25 @@ def track(source, output, *, frames: int | None = None, start: int = 0, init=Non
     if init is not None and not isinstance(init, np.ndarray):
         init = model.load_pose(init)
     if background is not None:
-        extractor = SilhouetteExtractor(_load_background(background, size)[0], min_area=config.min_area)
+        extractor = SilhouetteExtractor(_load_background(background, size), min_area=config.min_area)
         bg_note = "given"
     elif getattr(source, "background", None) is not None:
         extractor = SilhouetteExtractor(np.asarray(source.background), min_area=config.min_area)
         bg_note = "the source's own"
     else:
-        total = len(source) if hasattr(source, "__len__") else None
-        stride = max(1, total // 25) if total else 5
+        stride = max(1, total // 25) if (total := _length(source)) else 5
         extractor = SilhouetteExtractor(min_area=config.min_area).learn((f.image for f in source), 25, stride)
         bg_note = f"temporal median of 25 frames, every {stride}th"
     tracker = Tracker(model, camera, extractor, config=config, init=init, roi=roi)
     truth = getattr(source, "truth", None)
     metadata = _metadata(source, model, camera, config, start=start, frames=frames, roi=roi,
                          init="given" if init is not None else "automatic", background=bg_note)
-    steps: list[Step] = []
+    counts = {"frames": 0, "failed": 0, "recovered": 0, "no_person": 0, "start": 0}
+    ious: list[float] = []
     errors: list[dict] = []
     total_ms: dict[str, float] = {}
     t0 = time.perf_counter()
-    bar = tqdm(source, total=len(source) if hasattr(source, "__len__") else None, unit="frame",
+    bar = tqdm(source, total=_length(source), unit="frame",
                desc="track", disable=not progress, file=sys.stderr, dynamic_ncols=True)
     try:
         with RunLog(output, metadata=metadata, images=images, image_every=image_every) as log:
@@ -531,25 +542,26 @@ def track(source, output, *, frames: int | None = None, start: int = 0, init=Non
                 step.timings_ms["log"] = 1e3 * (time.perf_counter() - clock)
                 rec.fit = _fit_dict(step, frame.time_s, model)
                 log.write_frame(rec)
-                steps.append(step)
+                counts["frames"] += 1
+                counts[step.status] = counts.get(step.status, 0) + 1
+                counts["start"] += step.mode == "start"
+                if step.result is not None and np.isfinite(step.result.iou):
+                    ious.append(step.result.iou)
                 for k, v in step.timings_ms.items():
                     total_ms[k] = total_ms.get(k, 0.0) + v
                 if step.result is not None:
                     bar.set_postfix(iou=f"{step.result.iou:.3f}", status=step.status, refresh=False)
     except KeyboardInterrupt:  # the log is closed by now, every frame so far readable
-        print(f"interrupted: {len(steps)} frames in {output}", file=sys.stderr)
+        print(f"interrupted: {counts['frames']} frames in {output}", file=sys.stderr)
         raise
     finally:
         bar.close()
-    ious = [s.result.iou for s in steps if s.result is not None and np.isfinite(s.result.iou)]
+    n = counts["frames"]
     mean = lambda key: float(np.mean([e[key] for e in errors])) if errors else None  # noqa: E731
     return Summary(
-        output=os.fspath(output), frames=len(steps), seconds=time.perf_counter() - t0,
-        mean_iou=float(np.mean(ious)) if ious else None,
-        failures=sum(s.status == "failed" for s in steps),
-        recoveries=sum(s.status == "recovered" for s in steps),
-        no_person=sum(s.status == "no_person" for s in steps),
-        starts=sum(s.mode == "start" for s in steps),
+        output=os.fspath(output), frames=n, seconds=time.perf_counter() - t0,
+        mean_iou=float(np.mean(ious)) if ious else None, failures=counts["failed"],
+        recoveries=counts["recovered"], no_person=counts["no_person"], starts=counts["start"],
         joint_2d_px=mean("joint_2d_px"), joint_3d_mm=mean("joint_3d_mm"),
         joint_angle_deg=mean("joint_angle_deg"),
-        stage_ms={k: v / len(steps) for k, v in total_ms.items()} if steps else {})
+        stage_ms={k: v / n for k, v in total_ms.items()} if n else {})

@@ -9,6 +9,7 @@ edge-inclusive, so its mask is ~0.5 px fatter all round) for
 
 import numpy as np
 
+from silpose.engine.fit import iou
 from silpose.tracking.bench import Row, Skip, compare, suite
 
 SHAPE = (480, 640)
@@ -78,10 +79,6 @@ def fill_poly(xy, triangles, shape):
     for tri in np.round(xy[triangles] * 256).astype(np.int32):
         cv2.fillConvexPoly(img, tri, 1, lineType=cv2.LINE_8, shift=8)
     return img.astype(bool)
-
-
-def iou(a, b) -> float:
-    return float((a & b).sum() / max((a | b).sum(), 1))
 
 
 @suite("kernels")

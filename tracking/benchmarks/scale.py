@@ -19,7 +19,8 @@ from silpose.kernels import distance_transform, rasterize
 from silpose.tracking.bench import compare, suite
 from silpose.tracking.benchmarks.fit import camera, frames, one_iteration_rows
 from silpose.tracking.benchmarks.fmm import opencv_distance
-from silpose.tracking.benchmarks.raster import fill_poly, iou
+from silpose.engine.fit import iou
+from silpose.tracking.benchmarks.raster import fill_poly
 
 IMAGE_SIZES = ((320, 240), (640, 480), (1280, 720), (1920, 1080))
 MESHES = ((8, 12), (15, 24), (24, 36), (32, 48))

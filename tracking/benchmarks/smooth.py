@@ -9,15 +9,12 @@ best of the range. Shapes: the person-like mask, and ``skimage.data.horse()``.
 
 import numpy as np
 
+from silpose.engine.fit import iou
 from silpose.engine.skeleton import skeleton_smoothing
 from silpose.tracking.bench import Row, Skip, compare, suite
 from silpose.tracking.benchmarks.shapes import noisy, person_mask
 
 THRESHOLDS = (0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0, 60.0, 80.0)
-
-
-def _iou(a, b):
-    return float((a & b).sum() / max((a | b).sum(), 1))
 
 
 def _medial_axis(mask):
@@ -44,11 +41,11 @@ def smooth_speed(quick: bool):
 def _study(name: str, clean: np.ndarray, seeds) -> list[Row]:
     size = f"{clean.shape[1]}x{clean.shape[0]}"
     raws = [noisy(clean, seed) for seed in seeds]
-    raw_iou = np.mean([_iou(r, clean) for r in raws])
-    per_t = {t: np.mean([_iou(skeleton_smoothing(r, t).smoothed, clean) for r in raws])
+    raw_iou = np.mean([iou(r, clean) for r in raws])
+    per_t = {t: np.mean([iou(skeleton_smoothing(r, t).smoothed, clean) for r in raws])
              for t in THRESHOLDS}
     autos = [skeleton_smoothing(r) for r in raws]
-    auto_iou = np.mean([_iou(a.smoothed, clean) for a in autos])
+    auto_iou = np.mean([iou(a.smoothed, clean) for a in autos])
     best_t = max(per_t, key=per_t.get)
     rows = [Row("smooth", f"quality {name}", f"T={t:g}", size,
                 accuracy={"iou_smoothed": round(float(v), 4), "iou_raw": round(float(raw_iou), 4)})
