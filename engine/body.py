@@ -26,6 +26,8 @@ from functools import cached_property
 
 import numpy as np
 
+from silpose.kernels.visible import Incidence, incidence
+
 from . import superquadric as sq
 
 D = np.pi / 180
@@ -389,6 +391,11 @@ class BodyModel:
     def triangles(self) -> np.ndarray:
         m = self.grid.n_nodes
         return np.concatenate([self.grid.triangles + i * m for i in range(len(self.parts))]).astype(np.int32)
+
+    @cached_property
+    def incidence(self) -> Incidence:
+        """The triangles' corners grouped by node, for :func:`~silpose.kernels.visible_area`."""
+        return incidence(self.triangles, self.n_nodes)
 
     @cached_property
     def vertex_part(self) -> np.ndarray:

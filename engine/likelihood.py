@@ -36,8 +36,8 @@ from functools import cached_property
 import cv2
 import numpy as np
 
-from silpose.kernels import (Raster, accumulate, distance_transform, gauss_newton, march, sample_field,
-                             signed_area, visible_nodes, visible_triangles)
+from silpose.kernels import (Raster, Visibility, accumulate, distance_transform, gauss_newton, march,
+                             sample_field, visible_area)
 
 from .body import BodyModel
 from .camera import Camera
@@ -107,8 +107,7 @@ class ModelView:
 
     projection: ModelProjection
     raster: Raster
-    node_visible: np.ndarray
-    triangle_visible: np.ndarray
+    visibility: Visibility
     triangles: np.ndarray
     n_columns: int = field(init=False)
 
@@ -119,13 +118,22 @@ class ModelView:
     def J(self) -> np.ndarray:
         return self.projection.jacobian
 
+    @property
+    def node_visible(self) -> np.ndarray:
+        return self.visibility.nodes
+
+    @property
+    def triangle_visible(self) -> np.ndarray:
+        return self.visibility.triangles
+
 
 def view_model(model: BodyModel, params, camera: Camera, columns=None, kinematics=None) -> ModelView:
     """Project, rasterise and find what is visible (paper 4.1: frame and z buffers)."""
     proj = project_model(model, params, camera, columns=columns, kinematics=kinematics)
     raster = rasterize_nodes(model, proj.xy, proj.depth, camera)
-    vis = visible_nodes(raster, proj.xy, proj.depth) & proj.in_front
-    return ModelView(proj, raster, vis, visible_triangles(vis, model.triangles), model.triangles)
+    vis = visible_area(raster, proj.xy, proj.depth, model.triangles, incident=model.incidence,
+                       near=camera.near)
+    return ModelView(proj, raster, vis, model.triangles)
 
 
 def _scale(sigma: float) -> float:
@@ -135,23 +143,13 @@ def _scale(sigma: float) -> float:
 # ----------------------------------------------------------------------------- area
 def model_area(view: ModelView) -> float:
     """S_a of eq. 2: the summed area of the visible triangles, in pixels."""
-    tris = view.triangles[view.triangle_visible]
-    return FRONT * float(signed_area(view.projection.xy, tris).sum())
+    return FRONT * view.visibility.area
 
 
 def area_gradient(view: ModelView) -> np.ndarray:
-    """dS_a/dx, eq. 5–6: each visible triangle's shoelace derivative through its vertices' J_i."""
-    tris = view.triangles[view.triangle_visible]
-    xy = view.projection.xy
-    p = xy[tris]                                               # (T, 3, 2)
-    x, y = p[..., 0], p[..., 1]
-    d = np.empty_like(p)
-    d[..., 0] = 0.5 * (np.roll(y, -1, 1) - np.roll(y, -2, 1))  # ∂S_t/∂x_i
-    d[..., 1] = 0.5 * (np.roll(x, -2, 1) - np.roll(x, -1, 1))  # ∂S_t/∂y_i
-    idx, d = tris.ravel(), d.reshape(-1, 2)
-    per_node = np.stack([np.bincount(idx, d[:, 0], len(xy)), np.bincount(idx, d[:, 1], len(xy))], 1)
-    used = np.flatnonzero(np.any(per_node != 0, axis=1))
-    return FRONT * np.einsum("nrk,nr->k", view.J[used], per_node[used])
+    """dS_a/dx, eq. 5–6: Σ_i (∂S_a/∂r_i) J_i, the shoelace derivative through every node's J_i."""
+    J = view.J
+    return FRONT * (view.visibility.gradient.ravel() @ J.reshape(-1, J.shape[2]))
 
 
 def area_second_order(view: ModelView) -> np.ndarray:
@@ -183,7 +181,7 @@ def area(view: ModelView, obs: Observation, sigma: float, *, measure: str = "pix
     Hessian stay those of eq. 4–7.
     """
     if measure == "pixels":
-        s_a = float(view.raster.mask.sum())
+        s_a = float(np.count_nonzero(view.raster.mask))
     elif measure == "triangles":
         s_a = model_area(view)
     else:

@@ -3,11 +3,11 @@
 from . import runtime
 from .fmm import March, border, collapse, distance_transform, inward_distance, march
 from .accumulate import accumulate, gauss_newton
-from .raster import (Raster, rasterize, signed_area, triangle_pixel_area, visible_nodes,
-                     visible_triangles)
+from .raster import Raster, rasterize, signed_area, triangle_pixel_area
+from .visible import Incidence, Visibility, incidence, visible_area, visible_nodes
 from .sample import sample_field
 
 __all__ = ["runtime", "March", "border", "collapse", "distance_transform", "inward_distance", "march",
-           "Raster", "rasterize", "signed_area", "triangle_pixel_area", "visible_nodes",
-           "visible_triangles", "accumulate", "gauss_newton",
+           "Raster", "rasterize", "signed_area", "triangle_pixel_area",
+           "Incidence", "Visibility", "incidence", "visible_area", "visible_nodes", "accumulate", "gauss_newton",
            "sample_field"]

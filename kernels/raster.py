@@ -1,11 +1,10 @@
-"""Z-buffered triangle rasterisation and the visibility it gives (paper, Sec. 4.1).
+"""Z-buffered triangle rasterisation (paper, Sec. 4.1).
 
 Sminchisescu & Telea compute node visibility and the model's area "using the
 frame and z buffers". :func:`rasterize` is that buffer pair: for every pixel the
-depth of the nearest surface and the id of the triangle it belongs to. The other
-functions here are small steps built on it: :func:`visible_nodes` and
-:func:`visible_triangles` (the paper's rule; Taichi kernels over nodes and
-triangles), :func:`triangle_pixel_area` and :func:`signed_area` (eq. 2; numpy).
+depth of the nearest surface and the id of the triangle it belongs to (what is
+visible in it is :mod:`.visible`'s). :func:`triangle_pixel_area` and
+:func:`signed_area` (eq. 2) are numpy steps on it.
 
 Conventions: pixel centres at integer coordinates, ``x`` = column, ``y`` = row
 (OpenCV), ``depth`` = camera-frame ``z`` (positive in front of the camera).
@@ -19,8 +18,7 @@ import taichi as ti
 
 from . import runtime
 
-__all__ = ["Raster", "rasterize", "visible_nodes", "visible_triangles",
-           "triangle_pixel_area", "signed_area"]
+__all__ = ["Raster", "rasterize", "triangle_pixel_area", "signed_area"]
 
 
 @dataclass
@@ -154,37 +152,6 @@ def _raster(xy: ti.types.ndarray(dtype=ti.f32, ndim=2), z: ti.types.ndarray(dtyp
                       1.0 / z[c], t, keys, height, width, 0.0)
                 _draw(abx, aby, wn, xy[c, 0], xy[c, 1], 1.0 / z[c], acx, acy, wn,
                       t, keys, height, width, 0.0)
-
-
-@ti.kernel
-def _visible(zbuf: ti.types.ndarray(dtype=ti.f32, ndim=2), xy: ti.types.ndarray(dtype=ti.f64, ndim=2),
-             z: ti.types.ndarray(dtype=ti.f64, ndim=1), scale: ti.f32,
-             out: ti.types.ndarray(dtype=ti.u8, ndim=1)):
-    """Per node: the farthest z-buffer depth of its four surrounding pixel centres
-    (outside the image: +inf) against its own depth; see :func:`visible_nodes`."""
-    height, width = zbuf.shape[0], zbuf.shape[1]
-    inf = ti.math.inf
-    for n in range(z.shape[0]):
-        fx, cx = ti.floor(xy[n, 0]), ti.ceil(xy[n, 0])
-        fy, cy = ti.floor(xy[n, 1]), ti.ceil(xy[n, 1])
-        far = ti.f32(-inf)
-        for a in ti.static(range(2)):
-            for b in ti.static(range(2)):
-                px = fx if a == 0 else cx
-                py = fy if b == 0 else cy
-                d = ti.f32(inf)
-                if px >= 0 and px < width and py >= 0 and py < height:
-                    d = zbuf[ti.cast(py, ti.i32), ti.cast(px, ti.i32)]
-                far = ti.max(far, d)
-        limit = ti.cast(scale * far, ti.f64)
-        out[n] = ti.cast(z[n] > 0.0 and z[n] <= limit, ti.u8)
-
-
-@ti.kernel
-def _all3(node: ti.types.ndarray(dtype=ti.u8, ndim=1), tri: ti.types.ndarray(dtype=ti.i32, ndim=2),
-          out: ti.types.ndarray(dtype=ti.u8, ndim=1)):
-    for t in range(tri.shape[0]):
-        out[t] = node[tri[t, 0]] & node[tri[t, 1]] & node[tri[t, 2]]
 
 
 _EMPTY = np.int64((0x7F800000 << 32) | 0xFFFFFFFF)
@@ -351,79 +318,6 @@ def rasterize(xy, depth, triangles, shape, *, near: float = 1e-3, cull: int = 0)
     return Raster(out_depth, out_id)
 
 
-def visible_nodes(raster: Raster, xy, depth, *, tol: float = 1e-2) -> np.ndarray:
-    """Mesh nodes not hidden by a nearer surface in the z-buffer.
-
-    Parameters
-    ----------
-    raster : Raster
-        The buffers from :func:`rasterize` of the same mesh.
-    xy : float (N, 2)
-        Projected nodes (pixels), as given to :func:`rasterize`.
-    depth : float (N,)
-        Camera-frame ``z`` of the nodes.
-    tol : float
-        Relative depth tolerance.
-
-    Returns
-    -------
-    bool (N,)
-
-    Notes
-    -----
-    A node sits between four pixel centres (``floor``/``ceil`` of ``x`` and ``y``).
-    It is visible when it is in front of the camera (``z > 0``) and
-    ``z <= (1 + tol) * max(zbuffer)`` over those four centres, with empty pixels
-    and pixels outside the image counting as ``+inf``. Taking the farthest of the
-    four makes the rule robust where it matters: a node on the silhouette
-    contour always has an empty (or a farther) neighbour, so it is visible, while
-    a node behind another part has all four centres covered by the nearer part.
-    The tolerance absorbs the node's own surface being sampled up to a pixel
-    away (1 % of the depth by default: 3 cm at 3 m). Nodes outside the image
-    are visible when in front of the camera (nothing is known to hide them).
-    """
-    xy = _points(xy)
-    depth = _depths(depth, len(xy))
-    if not tol >= 0:
-        raise ValueError(f"tol must be non-negative, got {tol}")
-    zbuf = raster.depth
-    if zbuf.dtype != np.float32 or zbuf.ndim != 2:
-        raise ValueError(f"raster.depth must be a float32 (H, W) array, got {zbuf.dtype} {zbuf.shape}")
-    out = np.empty(len(xy), np.uint8)
-    if len(xy):
-        runtime.ensure()
-        # (1 + tol) as float32 and the product in float32, as numpy computes
-        # ``(1.0 + tol) * float32_depth``; the comparison with ``depth`` in float64
-        _visible(np.ascontiguousarray(zbuf), np.ascontiguousarray(xy, np.float64),
-                 np.ascontiguousarray(depth, np.float64), float(np.float32(1.0 + tol)), out)
-    return out.view(bool)
-
-
-def visible_triangles(node_visible, triangles) -> np.ndarray:
-    """The paper's visible triangles ``V_t`` (Sec. 4.1): all three vertices visible.
-
-    Parameters
-    ----------
-    node_visible : bool (N,)
-    triangles : int (T, 3)
-
-    Returns
-    -------
-    bool (T,)
-    """
-    node_visible = np.asarray(node_visible)
-    if node_visible.ndim != 1 or node_visible.dtype != bool:
-        raise ValueError(f"node_visible must be a bool (N,) array, got {node_visible.dtype} "
-                         f"{node_visible.shape}")
-    triangles = _triangles(triangles, len(node_visible))
-    out = np.empty(len(triangles), np.uint8)
-    if len(triangles):
-        runtime.ensure()
-        _all3(np.ascontiguousarray(node_visible).view(np.uint8),
-              np.ascontiguousarray(triangles, np.int32), out)
-    return out.view(bool)
-
-
 def triangle_pixel_area(raster: Raster, n_triangles: int) -> np.ndarray:
     """Pixel-exact visible area of each triangle: the pixels whose z-buffer it owns.
 
@@ -470,7 +364,7 @@ def signed_area(xy, triangles) -> np.ndarray:
     displayed image**.
 
     The model area can be measured two ways. Eq. 2 summed over the visible
-    triangles (:func:`visible_triangles`) is smooth in the vertices, which the
+    triangles (:func:`.visible.visible_area`) is smooth in the vertices, which the
     derivatives eqs. 4–8 need, but it counts overlapping visible triangles twice
     (both sides of a thin part seen edge-on, self-overlap at folds) and drops
     partly hidden triangles entirely. ``raster.mask.sum()`` (or

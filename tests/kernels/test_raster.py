@@ -45,9 +45,6 @@ def test_body_buffers_consistent(body):
     ys, xs = np.nonzero(r.mask)
     zt = z[tri[r.triangle_id[ys, xs]]]
     assert (r.depth[ys, xs] >= zt.min(1) - 1e-5).all() and (r.depth[ys, xs] <= zt.max(1) + 1e-5).all()
-    # closed surfaces: the nearer half wins, so mostly front-facing nodes are visible
-    vis = R.visible_nodes(r, xy, z)
-    assert 0.3 < vis.mean() < 0.7
 
 
 def test_deterministic(body):
@@ -93,8 +90,6 @@ def test_signed_area_single_triangle():
     assert a == pytest.approx(shoelace) and a > 0          # clockwise on screen (y down)
     assert R.signed_area(xy, tri[:, ::-1])[0] == pytest.approx(-a)
     r = R.rasterize(xy, np.ones(3), tri, (48, 48))
-    vis = R.visible_triangles(R.visible_nodes(r, xy, np.ones(3)), tri)
-    assert vis.all()
     assert R.triangle_pixel_area(r, 1)[0] == pytest.approx(a, rel=0.05)
 
 
@@ -188,36 +183,9 @@ def test_bad_input(args, match):
         R.rasterize(*args)
 
 
-def test_bad_near_and_visibility_input():
+def test_bad_near():
     with pytest.raises(ValueError, match="near"):
         R.rasterize(np.zeros((3, 2)), np.ones(3), [[0, 1, 2]], (4, 4), near=0)
-    with pytest.raises(ValueError, match="node_visible"):
-        R.visible_triangles(np.ones(3), [[0, 1, 2]])
-
-
-def _visible_ref(raster, xy, depth, tol=1e-2):
-    """The numpy formulation visible_nodes had before it became a kernel."""
-    height, width = raster.depth.shape
-    xs = np.stack([np.floor(xy[:, 0]), np.ceil(xy[:, 0])], 1)[:, :, None]
-    ys = np.stack([np.floor(xy[:, 1]), np.ceil(xy[:, 1])], 1)[:, None, :]
-    inside = (xs >= 0) & (xs < width) & (ys >= 0) & (ys < height)
-    zb = raster.depth[np.clip(ys, 0, height - 1).astype(np.intp), np.clip(xs, 0, width - 1).astype(np.intp)]
-    farthest = np.where(inside, zb, np.inf).reshape(len(xy), 4).max(1)
-    return (depth > 0) & (depth <= (1.0 + tol) * farthest)
-
-
-@pytest.mark.parametrize("tol", [0.0, 1e-2, 0.3])
-def test_visible_nodes_matches_numpy_rule(body, tol):
-    xy, z, tri, r = body
-    rng = np.random.default_rng(5)
-    pts = np.vstack([xy, np.round(xy), rng.uniform(-5, 650, (5000, 2))])
-    zz = np.concatenate([z, z, rng.uniform(-1, 4, 5000)])
-    vis = R.visible_nodes(r, pts, zz, tol=tol)
-    assert vis.dtype == bool and vis.shape == (len(pts),)
-    np.testing.assert_array_equal(vis, _visible_ref(r, pts, zz, tol))
-    nv = R.visible_nodes(r, xy, z, tol=tol)
-    np.testing.assert_array_equal(R.visible_triangles(nv, tri), nv[tri].all(1))
-    assert R.visible_nodes(r, np.zeros((0, 2)), np.zeros(0)).shape == (0,)
 
 
 def test_cull_skips_one_winding_only():

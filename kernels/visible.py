@@ -1,0 +1,214 @@
+"""What of a rasterised mesh is visible, and its visible area with the area's derivative (paper 4.1).
+
+:func:`visible_nodes` is the paper's node visibility from the z-buffer;
+:func:`visible_area` adds, in the same kernel launch, the visible triangles
+``V_t`` (all three vertices visible), their summed signed area S_a (eq. 2) and
+``∂S_a/∂r_i`` for every node (the shoelace derivative of eq. 5–6), which the
+area term turns into ``∂S_a/∂x = Σ_i (∂S_a/∂r_i) J_i`` with one matrix product.
+
+Every sum runs in a fixed order (a node gathers over its incident triangles
+from :func:`incidence`; no atomics), so results do not depend on the threads.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import taichi as ti
+
+from . import runtime
+from .raster import Raster, _depths, _points, _triangles
+
+__all__ = ["Incidence", "Visibility", "incidence", "visible_area", "visible_nodes"]
+
+_u8_1 = ti.types.ndarray(dtype=ti.u8, ndim=1)
+_i32_1 = ti.types.ndarray(dtype=ti.i32, ndim=1)
+_i32_2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
+_f32_2 = ti.types.ndarray(dtype=ti.f32, ndim=2)
+_f64_1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
+_f64_2 = ti.types.ndarray(dtype=ti.f64, ndim=2)
+
+
+@ti.func
+def _node_visible(zbuf: _f32_2, xy: _f64_2, z: _f64_1, scale: ti.f32, near: ti.f64, n: ti.i32) -> ti.u8:
+    """The farthest z-buffer depth of node n's four surrounding pixel centres
+    (outside the image: +inf) against its own depth; see :func:`visible_nodes`."""
+    height, width = zbuf.shape[0], zbuf.shape[1]
+    inf = ti.math.inf
+    fx, cx = ti.floor(xy[n, 0]), ti.ceil(xy[n, 0])
+    fy, cy = ti.floor(xy[n, 1]), ti.ceil(xy[n, 1])
+    far = ti.f32(-inf)
+    for a in ti.static(range(2)):
+        for b in ti.static(range(2)):
+            px = fx if a == 0 else cx
+            py = fy if b == 0 else cy
+            d = ti.f32(inf)
+            if px >= 0 and px < width and py >= 0 and py < height:
+                d = zbuf[ti.cast(py, ti.i32), ti.cast(px, ti.i32)]
+            far = ti.max(far, d)
+    limit = ti.cast(scale * far, ti.f64)
+    return ti.cast(z[n] > near and z[n] <= limit, ti.u8)
+
+
+@ti.kernel
+def _visible(zbuf: _f32_2, xy: _f64_2, z: _f64_1, scale: ti.f32, near: ti.f64, out: _u8_1):
+    for n in range(z.shape[0]):
+        out[n] = _node_visible(zbuf, xy, z, scale, near, n)
+
+
+@ti.kernel
+def _visible_area(zbuf: _f32_2, xy: _f64_2, z: _f64_1, scale: ti.f32, near: ti.f64, tri: _i32_2,
+                  start: _i32_1, corner: _i32_2, node_vis: _u8_1, tri_vis: _u8_1,
+                  tri_area: _f64_1, grad: _f64_2):
+    """Three passes, each parallel: nodes (visibility), triangles (V_t, signed area),
+    nodes again (∂S/∂r_n gathered over the node's visible incident triangles)."""
+    for n in range(z.shape[0]):
+        node_vis[n] = _node_visible(zbuf, xy, z, scale, near, n)
+    for t in range(tri.shape[0]):
+        i0, i1, i2 = tri[t, 0], tri[t, 1], tri[t, 2]
+        v = node_vis[i0] & node_vis[i1] & node_vis[i2]
+        tri_vis[t] = v
+        a = ti.f64(0.0)
+        if v:
+            a = 0.5 * (xy[i0, 0] * (xy[i1, 1] - xy[i2, 1]) + xy[i1, 0] * (xy[i2, 1] - xy[i0, 1])
+                       + xy[i2, 0] * (xy[i0, 1] - xy[i1, 1]))
+        tri_area[t] = a
+    for n in range(z.shape[0]):
+        gx, gy = ti.f64(0.0), ti.f64(0.0)
+        for k in range(start[n], start[n + 1]):
+            if tri_vis[corner[k, 0]]:
+                nxt, prv = corner[k, 1], corner[k, 2]
+                gx += xy[nxt, 1] - xy[prv, 1]
+                gy += xy[prv, 0] - xy[nxt, 0]
+        grad[n, 0], grad[n, 1] = 0.5 * gx, 0.5 * gy
+
+
+@dataclass(frozen=True)
+class Incidence:
+    """Triangle corners per node, CSR: node n owns the rows ``corner[start[n]:start[n + 1]]``,
+    each ``(t, next, previous)``: the triangle and its two other nodes in winding order."""
+
+    start: np.ndarray    # int32 (N + 1,)
+    corner: np.ndarray   # int32 (3T, 3)
+
+
+def incidence(triangles, n_nodes: int) -> Incidence:
+    """The corners of ``triangles`` grouped by node (build once per mesh)."""
+    triangles = _triangles(triangles, n_nodes)
+    flat = triangles.ravel()
+    order = np.argsort(flat, kind="stable")
+    t, c = np.divmod(order, 3)
+    start = np.zeros(n_nodes + 1, np.int64)
+    np.cumsum(np.bincount(flat, minlength=n_nodes), out=start[1:])
+    corner = np.stack([t, triangles[t, (c + 1) % 3], triangles[t, (c + 2) % 3]], 1)
+    return Incidence(start.astype(np.int32), np.ascontiguousarray(corner, np.int32))
+
+
+@dataclass(frozen=True)
+class Visibility:
+    """What :func:`visible_area` finds."""
+
+    nodes: np.ndarray       # bool (N,)
+    triangles: np.ndarray   # bool (T,): V_t, all three vertices visible
+    area: float             # Σ signed area of V_t (eq. 2, with its ½), pixels²
+    gradient: np.ndarray    # (N, 2) ∂area/∂(x_n, y_n)
+
+
+def _scale(tol: float) -> float:
+    if not tol >= 0:
+        raise ValueError(f"tol must be non-negative, got {tol}")
+    # (1 + tol) as float32 and the product in float32, as numpy computes
+    # ``(1.0 + tol) * float32_depth``; the comparison with ``depth`` in float64
+    return float(np.float32(1.0 + tol))
+
+
+def _zbuffer(raster: Raster) -> np.ndarray:
+    zbuf = raster.depth
+    if zbuf.dtype != np.float32 or zbuf.ndim != 2:
+        raise ValueError(f"raster.depth must be a float32 (H, W) array, got {zbuf.dtype} {zbuf.shape}")
+    return np.ascontiguousarray(zbuf)
+
+
+def visible_nodes(raster: Raster, xy, depth, *, tol: float = 1e-2, near: float = 0.0) -> np.ndarray:
+    """Mesh nodes not hidden by a nearer surface in the z-buffer.
+
+    Parameters
+    ----------
+    raster : Raster
+        The buffers from :func:`~silpose.kernels.raster.rasterize` of the same mesh.
+    xy : float (N, 2)
+        Projected nodes (pixels), as given to the rasteriser.
+    depth : float (N,)
+        Camera-frame ``z`` of the nodes.
+    tol : float
+        Relative depth tolerance.
+    near : float
+        Nodes at or nearer than this depth (behind the camera's near plane) are
+        not visible.
+
+    Returns
+    -------
+    bool (N,)
+
+    Notes
+    -----
+    A node sits between four pixel centres (``floor``/``ceil`` of ``x`` and ``y``).
+    It is visible when it is in front of the camera (``z > near``) and
+    ``z <= (1 + tol) * max(zbuffer)`` over those four centres, with empty pixels
+    and pixels outside the image counting as ``+inf``. Taking the farthest of the
+    four makes the rule robust where it matters: a node on the silhouette
+    contour always has an empty (or a farther) neighbour, so it is visible, while
+    a node behind another part has all four centres covered by the nearer part.
+    The tolerance absorbs the node's own surface being sampled up to a pixel
+    away (1 % of the depth by default: 3 cm at 3 m). Nodes outside the image
+    are visible when in front of the camera (nothing is known to hide them).
+    """
+    xy = _points(xy)
+    depth = _depths(depth, len(xy))
+    scale = _scale(tol)
+    zbuf = _zbuffer(raster)
+    out = np.empty(len(xy), np.uint8)
+    if len(xy):
+        runtime.ensure()
+        _visible(zbuf, np.ascontiguousarray(xy, np.float64), np.ascontiguousarray(depth, np.float64),
+                 scale, float(near), out)
+    return out.view(bool)
+
+
+def visible_area(raster: Raster, xy, depth, triangles, *, incident: Incidence | None = None,
+                 tol: float = 1e-2, near: float = 0.0) -> Visibility:
+    """Visible nodes and triangles, the visible triangles' area (eq. 2) and its node derivative.
+
+    Parameters
+    ----------
+    raster, xy, depth, tol, near
+        As :func:`visible_nodes`.
+    triangles : int (T, 3)
+        The rasterised mesh's triangles.
+    incident : Incidence, optional
+        ``incidence(triangles, N)``, built once per mesh by the caller that
+        calls this often (default: built here).
+
+    Returns
+    -------
+    Visibility
+        ``area`` is ``Σ_{t ∈ V_t} ½ Σ_i x_i (y_{i+1} − y_{i+2})`` (the sign of
+        :func:`~silpose.kernels.raster.signed_area`) and ``gradient[n]`` its
+        derivative with respect to node n's image point: for each visible
+        triangle with n at corner i, ``½ (y_{i+1} − y_{i+2}, x_{i+2} − x_{i+1})``.
+    """
+    xy = np.ascontiguousarray(_points(xy), np.float64)
+    n = len(xy)
+    depth = np.ascontiguousarray(_depths(depth, n), np.float64)
+    triangles = np.ascontiguousarray(_triangles(triangles, n), np.int32)
+    incident = incident or incidence(triangles, n)
+    if incident.start.shape != (n + 1,) or incident.corner.shape != (triangles.size, 3):
+        raise ValueError("incident does not belong to these triangles")
+    scale = _scale(tol)
+    zbuf = _zbuffer(raster)
+    node_vis, tri_vis = np.zeros(n, np.uint8), np.zeros(len(triangles), np.uint8)
+    tri_area, grad = np.zeros(len(triangles)), np.zeros((n, 2))
+    if n:
+        runtime.ensure()
+        _visible_area(zbuf, xy, depth, scale, float(near), triangles.reshape(-1, 3), incident.start, incident.corner,
+                      node_vis, tri_vis, tri_area, grad)
+    return Visibility(node_vis.view(bool), tri_vis.view(bool), float(tri_area.sum()), grad)
