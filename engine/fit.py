@@ -24,6 +24,11 @@ from .prior import SIGMA_REFERENCE, non_penetration, reference_pull, rest_prior
 from .render import render_silhouette
 
 
+#: Default ``ptol`` of :func:`fit_frame`, pixels: a step that moves the model's
+#: nodes less than this (RMS) is below what the silhouette can tell.
+PTOL = 0.2
+
+
 @dataclass
 class FitResult:
     params: np.ndarray
@@ -67,7 +72,7 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
               penetration: bool = True, reference=None, reference_sigma=SIGMA_REFERENCE,
               rest: bool = False, area_second_order: bool = False,
               scaling: str = "diag", lam0: float = 1e-3, ftol: float = 1e-4, xtol: float = 1e-5,
-              gtol: float = 1e-6, callback=None) -> FitResult:
+              gtol: float = 1e-6, ptol: float = PTOL, callback=None) -> FitResult:
     """Fit ``model`` to the silhouette(s) from ``init``.
 
     Parameters
@@ -96,10 +101,12 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
         Adds the broad anatomical prior towards the rest pose (:func:`prior.rest_prior`).
     area_second_order : bool
         Add eq. 8's second-order part to the area Hessian.
-    scaling, lam0, ftol, xtol, gtol
+    scaling, lam0, ftol, xtol, gtol, ptol
         Passed to :func:`optimizer.minimize`. The energy is piecewise constant
         at the pixel scale (the z-buffer's area), so the tolerances are loose:
-        a relative decrease below ``ftol`` ends the fit.
+        a relative decrease below ``ftol`` ends the fit, and so does an
+        accepted step that moves the model's projected nodes by less than
+        ``ptol`` pixels (RMS over all views' nodes in front of the camera).
 
     Returns
     -------
@@ -145,11 +152,12 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
         x = full(xe)
         k = cols.size
         energy, g, H, parts = 0.0, np.zeros(k), np.zeros((k, k)), {}
-        contributions = []
+        contributions, points = [], []
         kin = model.kinematics(x)
         for obs in observations:
             view = lk.view_model(model, x, obs.camera, cols, kin)
             contributions += [(name, term(view, obs, sig[name])) for name, term in term_fns.items()]
+            points.append(np.where(view.projection.in_front[:, None], view.projection.xy, 0.0))
         if penetration:
             contributions.append(("penetration", non_penetration(model, x, kin, cols)))
         if reference is not None:
@@ -161,11 +169,11 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
             g += term.gradient
             H += term.hessian
             parts[name] = parts.get(name, 0.0) + term.energy
-        return Evaluation(energy, g, H, parts)
+        return Evaluation(energy, g, H, parts, np.concatenate(points))
 
     t_opt = time.perf_counter()
     res = minimize(evaluate, x0[cols], lo[cols], hi[cols], max_iterations=max_iterations,
-                   lam0=lam0, scaling=scaling, ftol=ftol, xtol=xtol, gtol=gtol,
+                   lam0=lam0, scaling=scaling, ftol=ftol, xtol=xtol, gtol=gtol, ptol=ptol,
                    names=[model.param_names[c] for c in cols],
                    callback=callback)
     t_opt = time.perf_counter() - t_opt

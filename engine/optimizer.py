@@ -24,12 +24,13 @@ STATUS = {
     "gtol": "projected gradient below gtol",
     "xtol": "step below xtol",
     "ftol": "relative energy decrease below ftol",
+    "ptol": "accepted step moved the image points less than ptol (RMS, pixels)",
     "max_iterations": "iteration cap reached",
     "lam_max": "lambda grew past lam_max without an acceptable step",
     "callback": "stopped by the callback",
     "nonfinite_start": "energy, gradient or Hessian not finite at the start",
 }
-CONVERGED = frozenset({"gtol", "xtol", "ftol"})
+CONVERGED = frozenset({"gtol", "xtol", "ftol", "ptol"})
 
 _ACCEPT = 1e-4        # a step is accepted when ratio > _ACCEPT
 _LAM_MIN = 1e-7       # lambda never shrinks below this (it is relative, see minimize)
@@ -43,13 +44,16 @@ class Evaluation:
     """Energy, gradient ``(P,)`` and Hessian ``(P, P)`` at one parameter vector.
 
     ``terms`` holds the energy's named parts (e.g. ``{"area": .., "attraction": ..}``)
-    for the history; the optimiser only uses their sum, ``energy``.
+    for the history; the optimiser only uses their sum, ``energy``. ``points``,
+    optional, are what the parameters move in the image (the model's projected
+    nodes, ``(M, 2)`` pixels) for the ``ptol`` test of :func:`minimize`.
     """
 
     energy: float
     gradient: np.ndarray
     hessian: np.ndarray
     terms: dict[str, float] = field(default_factory=dict)
+    points: np.ndarray | None = None
 
 
 @dataclass
@@ -75,7 +79,7 @@ class OptimizeResult:
 
 def minimize(evaluate: Callable[[np.ndarray], Evaluation], x0, lower, upper, *,
              max_iterations: int = 50, lam0: float = 1e-3, scaling: str = "diag",
-             gtol: float = 1e-8, xtol: float = 1e-10, ftol: float = 1e-12,
+             gtol: float = 1e-8, xtol: float = 1e-10, ftol: float = 1e-12, ptol: float = 0.0,
              lam_max: float = 1e12, names=None, callback=None) -> OptimizeResult:
     """Minimise an energy within box bounds by trust-region Levenberg–Marquardt.
 
@@ -102,6 +106,12 @@ def minimize(evaluate: Callable[[np.ndarray], Evaluation], x0, lower, upper, *,
         Stop when the projected gradient's largest entry is ``<= gtol``; when a
         step ``δx`` has ``|δx| <= xtol (xtol + |x|)``; when an accepted, well
         predicted (ratio > 0.25) step lowers the energy by ``<= ftol |f|``.
+    ptol : float
+        Stop when an accepted step moves the evaluations' ``points`` by at
+        most ``ptol`` (root mean square; 0 turns the test off). For an energy
+        measured on pixels this is the step tolerance that means something:
+        a step that moves the model by a fraction of a pixel is below what
+        the image can tell.
     lam_max : float
         Stop when ``λ`` grows past this without an acceptable step.
     names : sequence of str, optional
@@ -175,9 +185,9 @@ def minimize(evaluate: Callable[[np.ndarray], Evaluation], x0, lower, upper, *,
                       "ratio": float("nan"), "n_active": int(x.size - free.sum()), "extension": True}
             streak += 1
             extend = trial_x - x if accepted and streak < _MAX_EXTENSIONS else None
+            stop = "ptol" if accepted and _moved(ev, trial) <= ptol else None
             if accepted:
                 x, ev = trial_x, trial
-            small = False
         else:
             trial_x, predicted, lam, stop = _step(ev, x, free, lower, upper, lam, scaling,
                                                   lam_max, xtol)
@@ -187,7 +197,11 @@ def minimize(evaluate: Callable[[np.ndarray], Evaluation], x0, lower, upper, *,
             trial = _checked(evaluate(trial_x.copy()), x.size)
             ratio = (ev.energy - trial.energy) / predicted if _finite(trial) else -np.inf
             accepted = ratio > _ACCEPT
-            small = accepted and ratio > 0.25 and ev.energy - trial.energy <= ftol * abs(ev.energy)
+            stop = None
+            if accepted and _moved(ev, trial) <= ptol:
+                stop = "ptol"
+            elif accepted and ratio > 0.25 and ev.energy - trial.energy <= ftol * abs(ev.energy):
+                stop = "ftol"
             record = {"iteration": len(history) + 1, "lam": lam,
                       "trial_energy": float(trial.energy),
                       "step_norm": float(np.linalg.norm(trial_x - x)), "accepted": bool(accepted),
@@ -195,7 +209,7 @@ def minimize(evaluate: Callable[[np.ndarray], Evaluation], x0, lower, upper, *,
             if accepted:
                 # The model underestimated the decrease (residuals that vanish rather
                 # than shrink, e.g. pixels becoming covered): try the step once more.
-                extend = trial_x - x if ratio > _EXTEND and not small else None
+                extend = trial_x - x if ratio > _EXTEND and not stop else None
                 streak = 0
                 x, ev = trial_x, trial
                 lam = max(lam * max(1 / 3, 1 - (2 * ratio - 1) ** 3), _LAM_MIN)
@@ -207,8 +221,8 @@ def minimize(evaluate: Callable[[np.ndarray], Evaluation], x0, lower, upper, *,
         if callback is not None and callback(x.copy(), record):
             status = "callback"
             break
-        if small:
-            status = "ftol"
+        if stop:
+            status = stop
             break
         if lam > lam_max:
             status = "lam_max"
@@ -244,12 +258,20 @@ def _checked(ev: Evaluation, n: int) -> Evaluation:
     if g.shape != (n,) or h.shape != (n, n):
         raise ValueError(f"evaluate must return gradient ({n},) and hessian ({n}, {n}), "
                          f"got {g.shape} and {h.shape}")
-    return Evaluation(float(ev.energy), g, h, dict(ev.terms))
+    points = None if ev.points is None else np.asarray(ev.points, dtype=np.float64)
+    return Evaluation(float(ev.energy), g, h, dict(ev.terms), points)
 
 
 def _finite(ev: Evaluation) -> bool:
     return bool(np.isfinite(ev.energy) and np.isfinite(ev.gradient).all()
                 and np.isfinite(ev.hessian).all())
+
+
+def _moved(old: Evaluation, new: Evaluation) -> float:
+    """RMS displacement of the evaluations' points (inf when either has none)."""
+    if old.points is None or new.points is None or old.points.shape != new.points.shape:
+        return np.inf
+    return float(np.sqrt(np.mean(np.sum((new.points - old.points) ** 2, axis=-1))))
 
 
 def _free(x, g, lower, upper) -> np.ndarray:
