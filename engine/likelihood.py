@@ -57,6 +57,13 @@ FRONT = -1.0
 
 _BLUR_PX = 2.0
 
+#: D is built on the silhouette's bounding box grown by this many pixels
+#: (clipped to the image). It is exact there, since the box holds every
+#: silhouette pixel; beyond it the sampler continues D as its value at the
+#: box's edge plus the distance to the edge, an upper bound of the true D
+#: that still pulls towards the silhouette, at a third of the full image's cost.
+FIELD_MARGIN = 64
+
 
 @dataclass(frozen=True)
 class Term:
@@ -67,6 +74,18 @@ class Term:
     @staticmethod
     def zero(k: int) -> "Term":
         return Term(0.0, np.zeros(k), np.zeros((k, k)))
+
+
+@dataclass(frozen=True)
+class Field:
+    """A field on a box of the image, ``values[y − y0, x − x0]``, that can be sampled anywhere."""
+
+    values: np.ndarray
+    origin: tuple[int, int] = (0, 0)   # (x0, y0) of the box
+
+    def sample(self, points):
+        """Value, gradient and Hessian at image points (:func:`~silpose.kernels.sample_field`)."""
+        return sample_field(self.values, np.asarray(points, dtype=np.float64) - self.origin)
 
 
 class Observation:
@@ -84,15 +103,25 @@ class Observation:
         self.area = float(mask.sum())
 
     @cached_property
-    def distance(self) -> np.ndarray:
-        """D of eq. 10–11: 0 on the silhouette, the fast-marching distance to it elsewhere."""
-        return distance_transform(self.silhouette)
+    def distance(self) -> Field:
+        """D of eq. 10–11: 0 on the silhouette, the fast-marching distance to it elsewhere.
+
+        Built on the silhouette's box grown by :data:`FIELD_MARGIN` pixels.
+        """
+        mask = self.silhouette
+        rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
+        if rows.size == 0:
+            return Field(distance_transform(mask))   # +inf everywhere: sampling it raises
+        (h, w), m = mask.shape, FIELD_MARGIN
+        y0, y1 = max(rows[0] - m, 0), min(rows[-1] + m + 1, h)
+        x0, x1 = max(cols[0] - m, 0), min(cols[-1] + m + 1, w)
+        return Field(distance_transform(mask[y0:y1, x0:x1]), (int(x0), int(y0)))
 
     @cached_property
-    def outside(self) -> np.ndarray:
+    def outside(self) -> Field:
         """1 − S̃: the silhouette's complement, blurred so that Deutscher's term has a gradient."""
         s = cv2.GaussianBlur(self.silhouette.astype(np.float32), (0, 0), _BLUR_PX)
-        return 1.0 - s
+        return Field(1.0 - s)
 
     @cached_property
     def pixels(self) -> np.ndarray:
@@ -208,7 +237,7 @@ def _psd(M: np.ndarray) -> np.ndarray:
             + np.maximum(l2, 0)[:, None, None] * v[:, :, None] * v[:, None, :])
 
 
-def _sampled(view: ModelView, field: np.ndarray):
+def _sampled(view: ModelView, field: Field):
     """``field`` and its derivatives at the nodes in front of the camera where it is non-zero.
 
     Returns (nodes, value, grad, hess, w0) with w0 = 1/N, N all the model's nodes
@@ -219,12 +248,12 @@ def _sampled(view: ModelView, field: np.ndarray):
     nodes = np.flatnonzero(view.projection.in_front)
     if nodes.size == 0:
         return None
-    value, grad, hess = sample_field(field, view.projection.xy[nodes])
+    value, grad, hess = field.sample(view.projection.xy[nodes])
     keep = value != 0
     return nodes[keep], value[keep], grad[keep], hess[keep], 1.0 / view.projection.in_front.size
 
 
-def _squared(view: ModelView, field: np.ndarray, sigma: float) -> Term:
+def _squared(view: ModelView, field: Field, sigma: float) -> Term:
     """(1/2σ²)(1/N) Σ_i f(r_i)² with its Gauss–Newton gradient and Hessian.
 
     One residual row per node: df/dx = ∇fᵀ J_i.

@@ -25,7 +25,7 @@ from silpose.engine import BodyModel, Camera, fit_frame, iou, project_model, ren
 from silpose.engine import likelihood as lk
 from silpose.engine.optimizer import Evaluation
 from silpose.engine.prior import SIGMA_PENETRATION, non_penetration, sphere_tree
-from silpose.kernels import rasterize, sample_field
+from silpose.kernels import rasterize
 from silpose.tracking.bench import Skip, compare, suite
 from silpose.tracking.benchmarks.basin import perturbed_start, targets
 
@@ -73,7 +73,7 @@ def residuals(model: BodyModel, cam: Camera, obs: lk.Observation, x) -> np.ndarr
     proj = project_model(model, x, cam, jacobian=False)
     covered = rasterize(proj.xy, proj.depth, model.triangles, cam.shape, near=cam.near).mask.sum()
     d = np.zeros(model.n_nodes)
-    d[proj.in_front] = sample_field(obs.distance, proj.xy[proj.in_front])[0]
+    d[proj.in_front] = obs.distance.sample(proj.xy[proj.in_front])[0]
     kin = model.kinematics(x)
     local, radii, owner, a, b = sphere_tree(model, x)
     centres = np.einsum("sij,sj->si", kin.rotation[owner], local) + kin.origin[owner]
