@@ -24,7 +24,7 @@ Terms (``TERMS``):
     silhouette be explained.
 ``explanation``
     ours, beyond the paper: every silhouette pixel that the model does not
-    cover is pulled to by its nearest visible model node, so the silhouette is
+    cover is pulled to by its nearest model node, so the silhouette is
     explained point by point, not only by its total area.
 """
 
@@ -35,8 +35,9 @@ from functools import cached_property
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
-from silpose.kernels import (Raster, Visibility, accumulate, distance_transform, gauss_newton, march,
+from silpose.kernels import (Raster, Visibility, accumulate, distance_transform, gauss_newton,
                              sample_field, visible_area)
 
 from .body import BodyModel
@@ -303,30 +304,20 @@ def inside(view: ModelView, obs: Observation, sigma: float) -> Term:
 def explanation(view: ModelView, obs: Observation, sigma: float, *, max_pixels: int = 4000) -> Term:
     """Ours: (1/2σ²) (1/S_g) Σ_b |r_n(b) − b|² over silhouette pixels b the model misses.
 
-    n(b) is the model node nearest to b, found by fast marching from the
-    nodes' pixels (the distance field of the projected model, carrying the
-    node id), inside the box that holds both. The gradient moves the model's
+    n(b) is the visible model node nearest to b (exact, sub-pixel: a k-d tree
+    of the nodes' image points). The gradient moves the model's visible
     boundary towards the unexplained silhouette; Gauss–Newton H = Σ J_nᵀ J_n.
     At most ``max_pixels`` pixels are used (a regular subsample, reweighted).
     """
     k = view.n_columns
     px = obs.pixels
     missed = px[~view.raster.mask[px[:, 1], px[:, 0]]]
-    h, w_img = obs.silhouette.shape
     nodes = np.flatnonzero(view.projection.in_front)
-    cell = np.round(view.projection.xy[nodes]).astype(np.int64)
-    on_image = (cell[:, 0] >= 0) & (cell[:, 0] < w_img) & (cell[:, 1] >= 0) & (cell[:, 1] < h)
-    nodes, cell = nodes[on_image], cell[on_image]
     if missed.size == 0 or nodes.size == 0:
         return Term.zero(k)
     stride = max(1, int(np.ceil(len(missed) / max_pixels)))
     missed = missed[::stride]
-    lo = np.minimum(missed.min(0), cell.min(0))
-    hi = np.maximum(missed.max(0), cell.max(0)) + 1
-    node_at = np.full((hi[1] - lo[1], hi[0] - lo[0]), -1, np.int64)
-    node_at[cell[:, 1] - lo[1], cell[:, 0] - lo[0]] = nodes
-    front = march(node_at >= 0)
-    node = node_at.ravel()[front.nearest[missed[:, 1] - lo[1], missed[:, 0] - lo[0]]]
+    node = nodes[cKDTree(view.projection.xy[nodes]).query(missed)[1]]
     r = view.projection.xy[node] - missed                         # (M, 2) residual vectors
     g, H = gauss_newton(view.J[node].reshape(-1, k), r.ravel())  # two rows (x, y) per pixel
     w = _scale(sigma) * stride / obs.area
