@@ -23,19 +23,37 @@ file exactly when its ``/fit`` message is. The same metadata is also written as
 an MCAP metadata record named ``silpose`` (string values, nested objects as
 JSON) for tools that show metadata (``mcap info``, Foxglove).
 
+Threading
+---------
+:meth:`RunLog.write_frame` only checks a record (and turns its JSON parts into
+text, so that a bad record raises there and writes nothing) and queues it. One
+writer thread per log encodes the images, builds the messages and writes them,
+in order, while the caller goes on; at most :data:`QUEUED_FRAMES` frames wait,
+and a further ``write_frame`` blocks until there is room (a slow disk slows the
+tracker instead of filling memory). The writer reads the record later, so its
+arrays must not be changed after the call. An error on the writer thread (disk
+full, an image that does not encode) stops it: the frames after it are dropped,
+and the next ``write_frame``, ``flush`` or ``close`` raises a ``RuntimeError``
+whose cause is that error.
+
 What a crash leaves
 -------------------
 Messages are grouped in zstd chunks, and a chunk reaches the file only when it
-is finished. ``RunLog`` finishes the chunk and flushes the file after every
-``flush_every`` frames (and mcap starts a new chunk on its own once one passes
-``chunk_size``). So:
+is finished. The writer thread finishes the chunk and flushes the file after
+every ``flush_every`` frames, once it has written them (and mcap starts a new
+chunk on its own once one passes ``chunk_size``); ``frames_flushed`` counts the
+frames flushed so far, ``frames_written`` those handed to ``write_frame``.
+So:
 
 * leaving the ``with`` block, normally or by an exception (Ctrl-C included),
-  finishes the file: summary, index and footer, every frame readable;
+  writes every queued frame and finishes the file: summary, index and footer,
+  every frame handed to ``write_frame`` readable (interpreter exit does the
+  same for a log never closed);
 * if the process dies without that (SIGKILL, a segfault), every frame up to the
-  last flush is in the file and readable with :func:`read_log` /
-  :func:`log_summary`, which report the file as truncated; frames after the
-  last flush are lost (at most ``flush_every - 1`` of them);
+  last completed flush is in the file and readable with :func:`read_log` /
+  :func:`log_summary`, which report the file as truncated; the frames after it
+  are lost: those the writer thread took since (at most ``flush_every``) and
+  those still queued (at most :data:`QUEUED_FRAMES`);
 * with ``fsync=True`` each flush also reaches the disk, so the same holds after
   a power loss; without it, the flushed data is in the OS page cache only.
 
@@ -50,11 +68,15 @@ before it.
 
 from __future__ import annotations
 
+import atexit
 import json
 import os
+import queue
 import struct
 import sys
+import threading
 from dataclasses import dataclass
+from functools import partial
 from importlib import metadata as _importlib_metadata
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Sequence
@@ -63,7 +85,7 @@ import numpy as np
 
 __all__ = [
     "CHANNELS", "FAILURE_STATUSES", "FIT_SCHEMA", "FrameRecord", "Joint", "LogFrame",
-    "LogReader", "Part", "RunLog", "log_summary", "read_log",
+    "LogReader", "Part", "QUEUED_FRAMES", "RunLog", "log_summary", "read_log",
 ]
 
 # ----------------------------------------------------------------------------- schemas
@@ -150,6 +172,8 @@ CHANNELS: dict[str, ChannelSpec] = {c.topic: c for c in (
 )}
 #: The image channels, by the name of the record field they hold.
 IMAGE_TOPICS = {"image": "/camera/image", "silhouette": "/silhouette", "overlay": "/overlay"}
+#: Frames that may wait for a log's writer thread; ``write_frame`` blocks beyond.
+QUEUED_FRAMES = 2
 
 
 # ----------------------------------------------------------------------------- records
@@ -296,7 +320,9 @@ class RunLog:
         memory when ``flush_every`` frames of images are large).
 
     Use it as a context manager; leaving the block (even by an exception)
-    finishes the file. See the module docstring for what a crash leaves.
+    writes what is queued and finishes the file. Frames are encoded and written
+    on a writer thread; see the module docstring for its errors and for what a
+    crash leaves.
     """
 
     def __init__(self, path: str | os.PathLike, *, metadata: dict, images: bool = True,
@@ -319,19 +345,31 @@ class RunLog:
         text = json.dumps(self.metadata)  # fails here, at the door, if not JSON-serialisable
         self.images, self.image_every = images, image_every
         self.flush_every, self.fsync, self.jpeg_quality = flush_every, fsync, jpeg_quality
-        self.frames_written = 0
-        self.frames_flushed = 0
+        self.frames_written = 0  # handed to write_frame (caller's thread)
+        self.frames_flushed = 0  # flushed to the file (writer thread)
+        self._frames_done = 0  # written by the writer thread
         self._file = open(path, "wb")
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=kinds[compression])
         self._writer.start(profile="", library=f"silpose/{self.metadata['versions'].get('silpose', '?')} "
                                                f"{LIBRARY_IDENTIFIER}")
         self._channels: dict[str, int] = {}
         self._protobuf = _protobuf_classes()
-        self._finished = False
         self._writer.add_metadata("silpose", {
             k: v if isinstance(v, str) else json.dumps(v) for k, v in self.metadata.items()})
         self._write("/config", 0, 0, text.encode())
-        self.flush()  # a crash from here on leaves a readable file, with its config
+        self._flush()  # a crash from here on leaves a readable file, with its config
+        self._finished = False
+        self._error: BaseException | None = None
+        self._error_raised = False
+        self._queue: queue.Queue = queue.Queue(maxsize=QUEUED_FRAMES)
+        # A daemon thread, so that a log never closed cannot hang interpreter exit (the
+        # interpreter joins non-daemon threads before it runs atexit handlers, and this one
+        # would wait for frames forever); instead atexit closes the log, while daemon
+        # threads still run, so the file is finished all the same (atexit holds the log
+        # until it is closed).
+        self._thread = threading.Thread(target=self._run, name="silpose-runlog", daemon=True)
+        self._thread.start()
+        atexit.register(self.close)
 
     # -- context manager
     def __enter__(self) -> RunLog:
@@ -341,26 +379,75 @@ class RunLog:
         self.close()
 
     def close(self) -> None:
-        """Finish the file (summary, index, footer) and close it. Safe to call twice."""
-        if self._finished:
-            return
-        self._finished = True
-        try:
-            self._writer.finish()
-            self._sync()
-        finally:
-            self._file.close()
-        self.frames_flushed = self.frames_written
+        """Write what is queued, finish the file (summary, index, footer) and close it.
+
+        Safe to call twice. Raises the writer thread's error unless already raised.
+        """
+        if not self._finished:
+            self._queue.put(None)  # the writer finishes the file on it and stops
+            self._finished = True
+        self._thread.join()
+        atexit.unregister(self.close)
+        if not self._error_raised:
+            self._raise_error()
 
     # -- frames
     def write_frame(self, rec: FrameRecord) -> bool:
-        """Write one frame's messages, ``/fit`` last. Returns whether the file was flushed."""
+        """Check one frame and queue it for the writer thread, which writes its messages,
+        ``/fit`` last. Returns whether a flush of the file is due after it (queued too:
+        ``frames_flushed`` counts the frames flushed so far).
+
+        Blocks while :data:`QUEUED_FRAMES` frames wait. The record is read later, on the
+        writer thread: don't change it or its arrays after the call.
+        """
         if self._finished:
             raise ValueError("write_frame on a closed RunLog")
+        self._raise_error()
         _check_record(rec)
+        truth = None if rec.ground_truth is None else json.dumps(rec.ground_truth).encode()
+        fit = json.dumps(rec.fit).encode()  # here, so that a record that is not JSON is refused
+        images = self.images and self.frames_written % self.image_every == 0
+        flush = (self.frames_written + 1) % self.flush_every == 0
+        self._queue.put(partial(self._write_frame, rec, images, truth, fit, flush))
+        self.frames_written += 1  # after the put: a frame counts once it is queued
+        return flush
+
+    def flush(self) -> None:
+        """Wait until the frames queued so far are written, then finish the chunk and hand
+        everything to the OS (and the disk if ``fsync``)."""
+        if self._finished:
+            raise ValueError("flush on a closed RunLog")
+        self._queue.put(self._flush)
+        self._queue.join()
+        self._raise_error()
+
+    def _raise_error(self) -> None:
+        """Raise, in the caller's thread, the error that stopped the writer thread."""
+        if self._error is not None:
+            self._error_raised = True
+            raise RuntimeError(f"writing the run log failed: {self._error!r}") from self._error
+
+    # -- the writer thread
+    def _run(self) -> None:
+        """Run the queued jobs in order; ``None`` finishes the file and ends the thread."""
+        while (job := self._queue.get()) is not None:
+            if self._error is None:  # after an error the rest is dropped (the caller is told)
+                self._attempt(job)
+            self._queue.task_done()
+        self._attempt(self._finish)
+
+    def _attempt(self, job: Callable[[], None]) -> None:
+        try:
+            job()
+        except BaseException as exc:  # kept for the caller's thread, the first one only
+            self._error = self._error or exc
+
+    def _write_frame(self, rec: FrameRecord, images: bool, truth: bytes | None, fit: bytes,
+                     flush: bool) -> None:
+        """Encode and write one frame's messages, ``/fit`` last, then flush if due."""
         t = int(round(rec.time_s * 1e9))
         messages = []  # encoded first, so that a record that fails to encode writes nothing
-        if self.images and self.frames_written % self.image_every == 0:
+        if images:
             for name, topic in IMAGE_TOPICS.items():
                 img = getattr(rec, name)
                 if img is not None:  # the mask losslessly, the pictures as JPEG
@@ -370,22 +457,27 @@ class RunLog:
             messages.append(("/model/scene", self._scene(t, rec.parts)))
         if rec.joints:
             messages.append(("/model/transforms", self._transforms(t, rec.joints)))
-        if rec.ground_truth is not None:
-            messages.append(("/ground_truth", json.dumps(rec.ground_truth).encode()))
-        messages.append(("/fit", json.dumps(rec.fit).encode()))
+        if truth is not None:
+            messages.append(("/ground_truth", truth))
+        messages.append(("/fit", fit))
         for topic, data in messages:
             self._write(topic, t, rec.index, data)
-        self.frames_written += 1
-        if self.frames_written % self.flush_every:
-            return False
-        self.flush()
-        return True
+        self._frames_done += 1
+        if flush:
+            self._flush()
 
-    def flush(self) -> None:
-        """Finish the current chunk and hand everything to the OS (and the disk if ``fsync``)."""
+    def _flush(self) -> None:
         self._writer.flush()
         self._sync()
-        self.frames_flushed = self.frames_written
+        self.frames_flushed = self._frames_done
+
+    def _finish(self) -> None:
+        try:
+            self._writer.finish()
+            self._sync()
+        finally:
+            self._file.close()
+        self.frames_flushed = self._frames_done
 
     def _sync(self) -> None:
         self._file.flush()

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import signal
 import subprocess
 import sys
 import textwrap
+import threading
+import time
 
 import cv2
 import numpy as np
@@ -17,7 +20,7 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from silpose.tracking import log_summary, read_log
 from silpose.tracking.cli import main
-from silpose.tracking.log import FrameRecord, Joint, Part, RunLog
+from silpose.tracking.log import QUEUED_FRAMES, FrameRecord, Joint, LogReader, Part, RunLog
 
 PARAM_NAMES = ["root_tx", "root_ty", "root_tz", "knee_l"]
 
@@ -231,6 +234,163 @@ def test_not_an_mcap_file(tmp_path):
         log_summary(bad)
 
 
+# ----------------------------------------------------------------------------- the writer thread
+FRAME_TOPICS = ["/camera/image", "/silhouette", "/overlay", "/model/scene", "/model/transforms",
+                "/ground_truth", "/fit"]
+
+
+def patch_imencode(monkeypatch, before=lambda: None) -> list[int]:
+    """Make cv2.imencode call ``before`` first; returns the ids of the threads it ran on."""
+    threads, real = [], cv2.imencode
+
+    def imencode(*args, **kwargs):
+        threads.append(threading.get_ident())
+        before()
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(cv2, "imencode", imencode)
+    return threads
+
+
+def test_the_writer_thread_writes_what_writing_frame_by_frame_does(tmp_path, rng, monkeypatch):
+    threads = patch_imencode(monkeypatch)
+    records = [make_record(i, rng) for i in range(6)]
+    for name in ("queued", "stepwise"):
+        with RunLog(tmp_path / f"{name}.mcap", metadata={"source": "synthetic"}, flush_every=4) as log:
+            for rec in records:
+                log.write_frame(rec)
+                if name == "stepwise":
+                    log.flush()  # each frame written before the next is handed over
+    queued, stepwise = (list(LogReader(tmp_path / f"{name}.mcap").messages())
+                        for name in ("queued", "stepwise"))
+    assert queued == stepwise  # topics, schemas, sequence numbers, log times and bytes
+    assert [m.topic for m in queued] == ["/config"] + FRAME_TOPICS * len(records)  # /fit last
+    assert [(m.sequence, m.log_time) for m in queued[1:]] == [
+        (r.index, int(round(r.time_s * 1e9))) for r in records for _ in FRAME_TOPICS]
+    assert len(threads) == 2 * 3 * len(records) and threading.get_ident() not in threads
+
+
+def test_a_full_queue_makes_write_frame_wait(tmp_path, rng, monkeypatch):
+    gate = threading.Event()
+    patch_imencode(monkeypatch, gate.wait)
+    records = [make_record(i, rng) for i in range(QUEUED_FRAMES + 3)]
+    returned = []
+    with RunLog(tmp_path / "r.mcap", metadata={}) as log:
+        producer = threading.Thread(target=lambda: [returned.append(log.write_frame(r)) for r in records])
+        producer.start()
+        try:
+            deadline = time.monotonic() + 30
+            while len(returned) < QUEUED_FRAMES + 1 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            producer.join(0.2)
+            # one frame held in the encoder, QUEUED_FRAMES queued: the next one waits for room
+            assert producer.is_alive() and len(returned) == QUEUED_FRAMES + 1
+        finally:
+            gate.set()
+            producer.join()
+    assert [f.index for f in read_log(tmp_path / "r.mcap")] == [r.index for r in records]
+
+
+def test_flush_and_close_wait_for_every_queued_frame(tmp_path, rng, monkeypatch):
+    gate = threading.Event()
+    patch_imencode(monkeypatch, gate.wait)
+    path = tmp_path / "r.mcap"
+    log = RunLog(path, metadata={}, flush_every=100)
+    for i in range(3):
+        log.write_frame(make_record(i, rng))
+    assert (log.frames_written, log.frames_flushed) == (3, 0)  # the writer waits on the gate
+    threading.Timer(0.1, gate.set).start()
+    log.flush()
+    assert log.frames_flushed == 3
+    assert [f.index for f in read_log(path)] == [0, 1, 2]  # in the file, which is still open
+    gate.clear()
+    for i in (3, 4):
+        log.write_frame(make_record(i, rng))
+    threading.Timer(0.1, gate.set).start()
+    log.close()
+    assert log.frames_flushed == 5
+    s = log_summary(path)
+    assert (s["frames"], s["truncated"]) == (5, False)
+
+
+def test_a_writer_thread_error_is_raised_in_the_caller(tmp_path, rng, monkeypatch):
+    def broken():
+        raise ValueError("no encoder today")
+
+    path = tmp_path / "r.mcap"
+    log = RunLog(path, metadata={})
+    log.write_frame(make_record(0, rng))
+    log.flush()
+    patch_imencode(monkeypatch, broken)
+    log.write_frame(make_record(1, rng))  # queued; fails on the writer thread
+    with pytest.raises(RuntimeError, match="no encoder today") as err:
+        log.flush()
+    assert isinstance(err.value.__cause__, ValueError)
+    with pytest.raises(RuntimeError, match="no encoder today"):  # and on every call after
+        log.write_frame(make_record(2, rng))
+    log.close()  # said already: finishes the file with the frames before the error
+    assert log.frames_flushed == 1
+    s = log_summary(path)
+    assert (s["frames"], s["truncated"]) == (1, False)
+
+    log = RunLog(tmp_path / "s.mcap", metadata={})
+    log.write_frame(make_record(0, rng))
+    with pytest.raises(RuntimeError, match="no encoder today"):  # said first by close
+        log.close()
+    log.close()
+    assert log_summary(tmp_path / "s.mcap")["frames"] == 0
+
+
+def test_a_disk_error_surfaces_on_a_later_write_frame(tmp_path, rng, monkeypatch):
+    def full():
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    log = RunLog(tmp_path / "r.mcap", metadata={}, flush_every=1)
+    monkeypatch.setattr(log, "_sync", full)
+    with pytest.raises(RuntimeError, match="No space left") as err:
+        # frame 0's flush fails; the queue has room for frame QUEUED_FRAMES + 1 only once
+        # the writer has failed, so the call after that one raises
+        for i in range(QUEUED_FRAMES + 3):
+            log.write_frame(make_record(i, rng))
+    assert err.value.__cause__.errno == errno.ENOSPC
+    log.close()
+
+
+def test_ctrl_c_in_the_block_still_writes_every_frame(tmp_path, rng):
+    path = tmp_path / "r.mcap"
+    with pytest.raises(KeyboardInterrupt):
+        with RunLog(path, metadata={}, flush_every=100) as log:
+            for i in range(4):
+                log.write_frame(make_record(i, rng))
+            raise KeyboardInterrupt
+    s = log_summary(path)
+    assert (s["frames"], s["truncated"], log.frames_flushed) == (4, False, 4)
+
+
+UNCLOSED = textwrap.dedent("""
+    import sys
+    import numpy as np
+    sys.path.insert(0, {tests!r})
+    from test_log import make_record
+    from silpose.tracking.log import RunLog
+
+    log = RunLog(sys.argv[1], metadata={{}}, flush_every=100)  # never closed
+    for i in range(3):
+        log.write_frame(make_record(i, np.random.default_rng(i)))
+""")
+
+
+def test_a_log_never_closed_is_finished_at_exit(tmp_path):
+    import pathlib
+
+    path = tmp_path / "unclosed.mcap"
+    code = UNCLOSED.format(tests=str(pathlib.Path(__file__).parent))
+    proc = subprocess.run([sys.executable, "-c", code, str(path)], timeout=60)
+    assert proc.returncode == 0
+    s = log_summary(path)
+    assert (s["frames"], s["truncated"]) == (3, False)
+
+
 # ----------------------------------------------------------------------------- crashes
 CHILD = textwrap.dedent("""
     import sys, time
@@ -245,7 +405,9 @@ CHILD = textwrap.dedent("""
         with RunLog(sys.argv[2], metadata={{"mode": mode}}, flush_every=2) as log:
             i = 0
             while True:
-                if log.write_frame(make_record(i, rng)):
+                if log.write_frame(make_record(i, rng)):  # a flush is queued: wait for it
+                    while log.frames_flushed < log.frames_written:
+                        time.sleep(0.001)
                     print("flushed", log.frames_flushed, flush=True)
                     if mode == "kill" and log.frames_flushed == 6:
                         log.write_frame(make_record(i + 1, rng))  # never flushed
