@@ -24,9 +24,9 @@ from .prior import SIGMA_REFERENCE, non_penetration, reference_pull, rest_prior
 from .render import render_silhouette
 
 
-#: Default ``ptol`` of :func:`fit_frame`, pixels: a step that moves the model's
-#: nodes less than this (RMS) is below what the silhouette can tell.
-PTOL = 0.2
+#: Default ``ptol`` of :func:`fit_frame`, pixels: a step that moves no node of
+#: the model by more than this is below what the silhouette can tell.
+PTOL = 0.5
 
 
 @dataclass
@@ -105,8 +105,8 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
         Passed to :func:`optimizer.minimize`. The energy is piecewise constant
         at the pixel scale (the z-buffer's area), so the tolerances are loose:
         a relative decrease below ``ftol`` ends the fit, and so does an
-        accepted step that moves the model's projected nodes by less than
-        ``ptol`` pixels (RMS over all views' nodes in front of the camera).
+        accepted step that moves none of the model's projected nodes (of all
+        views, in front of the camera) by more than ``ptol`` pixels.
 
     Returns
     -------

@@ -24,7 +24,7 @@ STATUS = {
     "gtol": "projected gradient below gtol",
     "xtol": "step below xtol",
     "ftol": "relative energy decrease below ftol",
-    "ptol": "accepted step moved the image points less than ptol (RMS, pixels)",
+    "ptol": "accepted step moved no image point more than ptol (pixels)",
     "max_iterations": "iteration cap reached",
     "lam_max": "lambda grew past lam_max without an acceptable step",
     "callback": "stopped by the callback",
@@ -107,8 +107,8 @@ def minimize(evaluate: Callable[[np.ndarray], Evaluation], x0, lower, upper, *,
         step ``δx`` has ``|δx| <= xtol (xtol + |x|)``; when an accepted, well
         predicted (ratio > 0.25) step lowers the energy by ``<= ftol |f|``.
     ptol : float
-        Stop when an accepted step moves the evaluations' ``points`` by at
-        most ``ptol`` (root mean square; 0 turns the test off). For an energy
+        Stop when an accepted step moves none of the evaluations' ``points``
+        by more than ``ptol`` (0 turns the test off). For an energy
         measured on pixels this is the step tolerance that means something:
         a step that moves the model by a fraction of a pixel is below what
         the image can tell.
@@ -268,10 +268,10 @@ def _finite(ev: Evaluation) -> bool:
 
 
 def _moved(old: Evaluation, new: Evaluation) -> float:
-    """RMS displacement of the evaluations' points (inf when either has none)."""
+    """The largest displacement of the evaluations' points (inf when either has none)."""
     if old.points is None or new.points is None or old.points.shape != new.points.shape:
         return np.inf
-    return float(np.sqrt(np.mean(np.sum((new.points - old.points) ** 2, axis=-1))))
+    return float(np.sqrt(np.max(np.sum((new.points - old.points) ** 2, axis=-1))))
 
 
 def _free(x, g, lower, upper) -> np.ndarray:

@@ -52,6 +52,10 @@ def foreground(frame: np.ndarray, background: np.ndarray, *, threshold: float = 
     Harwood & Davis 1999). A subject of the background's own chromaticity, only
     darker, is therefore taken for a shadow.
 
+    Only the pixels whose L1 distance ``Σ|I_c − B_c|`` (``cv2.absdiff``)
+    exceeds ``threshold`` are tested: the L1 distance bounds the Euclidean
+    one from above, so no other pixel can have changed.
+
     References
     ----------
     C. Sminchisescu and A. Telea, WSCG 2002, section 2.2.
@@ -63,29 +67,48 @@ def foreground(frame: np.ndarray, background: np.ndarray, *, threshold: float = 
     _check_image(background, "background")
     if frame.shape != background.shape:
         raise ValueError(f"frame {frame.shape} and background {background.shape} differ in shape")
-    i, b = frame.astype(np.float32), background.astype(np.float32)
-    ii, bb, ib = (np.einsum("hwc,hwc->hw", u, v) for u, v in ((i, i), (b, b), (i, b)))
+    frame, background = np.ascontiguousarray(frame), np.ascontiguousarray(background)
+    # the L1 sum saturates at 255, so a threshold of 255 or more compares with 254
+    near = np.flatnonzero(_l1_distance(frame, background) > min(threshold, 254))
+    i, b = (np.take(image.reshape(-1, 3), near, axis=0).astype(np.float32)
+            for image in (frame, background))
+    ii, bb, ib = (np.einsum("nc,nc->n", u, v) for u, v in ((i, i), (b, b), (i, b)))
     changed = ii - 2 * ib + bb > threshold ** 2                      # |I - B|^2
     if shadow:
         alpha = ib / np.maximum(bb, 1.0)
         distortion = ii - alpha * ib                                 # |I - alpha B|^2
         changed &= ~((alpha >= shadow_min) & (alpha <= 1.0) & (distortion <= threshold ** 2))
-    return changed
+    out = np.zeros(frame.shape[:2], bool)
+    out.ravel()[near[changed]] = True
+    return out
+
+
+def _l1_distance(frame: np.ndarray, background: np.ndarray) -> np.ndarray:
+    """``Σ_c |I_c − B_c|`` per pixel, uint8 (H, W), saturated at 255."""
+    return cv2.transform(cv2.absdiff(frame, background), np.ones((1, 3)))
 
 
 def clean(mask: np.ndarray, radius: int = 1) -> np.ndarray:
     """Open then close ``mask`` with an elliptic kernel of ``radius`` pixels (0: unchanged).
 
     The opening removes specks of sensor noise, the closing fills pinholes.
+    Both run on the mask's box grown by ``2 * radius``: the opening stays
+    inside the mask, the closing within ``radius`` of it, and no pixel there
+    sees past that margin.
     """
     mask = _check_mask(mask, "mask")
     if radius < 0:
         raise ValueError(f"radius must be >= 0, got {radius}")
     if radius == 0:
         return mask.copy()
+    out = np.zeros_like(mask)
+    box = _box(mask, 2 * radius)
+    if box is None:
+        return out
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
-    out = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_OPEN, kernel)
-    return cv2.morphologyEx(out, cv2.MORPH_CLOSE, kernel).view(bool)
+    opened = cv2.morphologyEx(mask[box].view(np.uint8), cv2.MORPH_OPEN, kernel)
+    out[box] = cv2.morphologyEx(opened, cv2.MORPH_CLOSE, kernel).view(bool)
+    return out
 
 
 @dataclass(frozen=True)
@@ -131,26 +154,33 @@ def select_subject(mask: np.ndarray, roi=None, prior=None, *,
 
     Notes
     -----
-    Components are 8-connected (``cv2.connectedComponentsWithStats``). The
-    chosen one has the largest overlap with the roi or the prior, or with the
-    whole image when neither is given, i.e. it is the largest; ties go to the
-    larger component.
+    Components are 8-connected (``cv2.connectedComponentsWithStats``, run on
+    the box around the mask's pixels, with the same labels as on the whole
+    image: see ``_box``). The chosen one has the largest overlap with the roi
+    or the prior, or with the whole image when neither is given, i.e. it is
+    the largest; ties go to the larger component.
     """
     mask = _check_mask(mask, "mask")
     if roi is not None and prior is not None:
         raise ValueError("give roi or prior, not both")
-    n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask.view(np.uint8),
-                                                                   connectivity=8)
-    area = stats[:, cv2.CC_STAT_AREA]
     if roi is not None:
-        x, y, w, h = _check_roi(roi)
-        overlap = np.bincount(labels[y:y + h, x:x + w].ravel(), minlength=n)
-        reason = f"largest overlap with roi {(x, y, w, h)}"
-    elif prior is not None:
+        roi = _check_roi(roi)
+    if prior is not None:
         prior = _check_mask(prior, "prior")
         if prior.shape != mask.shape:
             raise ValueError(f"prior {prior.shape} and mask {mask.shape} differ in shape")
-        overlap = np.bincount(labels[prior], minlength=n)
+    out = np.zeros_like(mask)
+    box = _box(mask)
+    if box is None:
+        return out, None
+    n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask[box].view(np.uint8),
+                                                                   connectivity=8)
+    area = stats[:, cv2.CC_STAT_AREA]
+    if roi is not None:
+        overlap = np.bincount(labels[_within(box, *roi)].ravel(), minlength=n)
+        reason = f"largest overlap with roi {roi}"
+    elif prior is not None:
+        overlap = np.bincount(labels[prior[box]], minlength=n)
         reason = "largest overlap with prior"
     else:
         overlap = area.copy()
@@ -159,13 +189,47 @@ def select_subject(mask: np.ndarray, roi=None, prior=None, *,
     eligible[0] = False                                   # label 0 is the background
     candidates = np.flatnonzero(eligible & (overlap > 0))
     if not candidates.size:
-        return np.zeros_like(mask), None
+        return out, None
     best = candidates[np.lexsort((area[candidates], overlap[candidates]))[-1]]
-    left, top, width, height = (int(v) for v in stats[best, :4])
-    info = Subject(int(best), int(area[best]), (left, top, width, height),
-                   (float(centroids[best, 0]), float(centroids[best, 1])),
+    out[box] = labels == best
+    top, left = box[0].start, box[1].start
+    x, y, width, height = (int(v) for v in stats[best, :4])
+    info = Subject(int(best), int(area[best]), (x + left, y + top, width, height),
+                   (_shifted(centroids[best, 0], area[best], left),
+                    _shifted(centroids[best, 1], area[best], top)),
                    int(overlap[best]), int(eligible.sum()), reason)
-    return labels == best, info
+    return out, info
+
+
+def _box(mask: np.ndarray, margin: int = 0):
+    """Slices of the box around ``mask``'s pixels grown by ``margin``, None when it has none.
+
+    The box starts on an even row and column, so OpenCV labels the components
+    in it as in the whole image: in the raster order of the first 2x2 block
+    of each (its block-based algorithms keep the image's block grid).
+    """
+    x, y, w, h = cv2.boundingRect(mask.view(np.uint8))
+    if w == 0:
+        return None
+    left, top = max(x - margin, 0) & ~1, max(y - margin, 0) & ~1
+    return np.s_[top:y + h + margin, left:x + w + margin]
+
+
+def _within(box, x: int, y: int, w: int, h: int):
+    """The image rectangle ``(x, y, w, h)`` as slices of the crop ``box``, clipped to it."""
+    top, left = box[0].start, box[1].start
+    return np.s_[max(y - top, 0):max(y + h - top, 0), max(x - left, 0):max(x + w - left, 0)]
+
+
+def _shifted(centroid: float, area: int, offset: int) -> float:
+    """A centroid coordinate found on a crop, moved by ``offset`` into the image.
+
+    OpenCV's centroid is the exact integer sum of the coordinates divided by
+    the area: ``round(centroid * area)`` gives that sum back (exactly, for
+    sums below 2**52), and the shifted sum divided once rounds as OpenCV's
+    centroid on the whole image does.
+    """
+    return (round(float(centroid) * int(area)) + offset * int(area)) / int(area)
 
 
 def extract_silhouette(frame: np.ndarray, background: np.ndarray, *, threshold: float = 30.0,
@@ -218,6 +282,9 @@ def median_background(frames: Iterable[np.ndarray], n: int = 25, stride: int = 1
 class SilhouetteExtractor:
     """Silhouettes of a sequence: ``extractor(frame) -> bool (H, W)``, with ``.last_info``.
 
+    :meth:`reselect` chooses the subject of the last frame again (another roi
+    or prior) from the same foreground.
+
     Parameters
     ----------
     background : ndarray uint8 (H, W, 3), optional
@@ -261,6 +328,7 @@ class SilhouetteExtractor:
         self.morphology, self.roi, self.prior, self.min_area = morphology, roi, prior, min_area
         self.learning_rate = learning_rate
         self.last_info: Subject | None = None
+        self._mask = None                        # the last frame's cleaned foreground
         self._shape = None if background is None else background.shape
         self._subtractor = None
         if method != "median":
@@ -285,10 +353,21 @@ class SilhouetteExtractor:
 
     def __call__(self, frame: np.ndarray, *, roi=None, prior=None) -> np.ndarray:
         """The subject's silhouette in ``frame``; ``.last_info`` says which component (or None)."""
-        mask = clean(self._foreground(frame, self.learning_rate), self.morphology)
+        self._mask = clean(self._foreground(frame, self.learning_rate), self.morphology)
+        return self.reselect(roi=roi, prior=prior)
+
+    def reselect(self, *, roi=None, prior=None) -> np.ndarray:
+        """The subject among the last frame's components, chosen again with this roi or prior.
+
+        As calling the extractor on that frame again, without a second update
+        of the background model: e.g. with no prior, when the prior found
+        nobody. Sets ``.last_info`` likewise.
+        """
+        if self._mask is None:
+            raise ValueError("no frame yet: call the extractor on one first")
         if roi is None and prior is None:
             roi, prior = self.roi, self.prior
-        subject, self.last_info = select_subject(mask, roi, prior, min_area=self.min_area)
+        subject, self.last_info = select_subject(self._mask, roi, prior, min_area=self.min_area)
         return subject
 
     def _foreground(self, frame, learning_rate):

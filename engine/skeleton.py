@@ -133,11 +133,14 @@ def _drop_insignificant(mask: np.ndarray, threshold: float) -> np.ndarray:
     importance above ``L / 2``, so pruning at ``threshold >= L / 2`` removes it
     whole: erasing it first changes nothing but the cost (speckle noise would
     otherwise spread the work over the whole frame). A hole is the
-    complement's blob and is filled by the same rule.
+    complement's blob and is filled by the same rule. The contours are traced
+    on the mask's box, padded with background.
     """
-    padded = np.pad(mask, 1).astype(np.uint8)
-    if not padded.any():
-        return mask.copy()
+    kept = np.zeros_like(mask)
+    box = _box(mask)
+    if box is None:
+        return kept
+    padded = _padded(mask[box])
     contours, parents, _, _, _, perimeters = _contours(padded)
     small = perimeters <= 2 * threshold
     holes = parents >= 0
@@ -146,7 +149,61 @@ def _drop_insignificant(mask: np.ndarray, threshold: float) -> np.ndarray:
     for select, colour in ((small & holes, 1), (small & ~holes & ~big_hole_in, 0)):
         cv2.drawContours(padded, [contours[k] for k in np.flatnonzero(select)], -1, colour,
                          thickness=cv2.FILLED)
-    return padded[1:-1, 1:-1].astype(bool)
+    kept[box] = padded[1:-1, 1:-1].view(bool)
+    return kept
+
+
+def _box(mask: np.ndarray):
+    """Slices of the bounding box of ``mask``'s pixels, None when it has none."""
+    x, y, w, h = cv2.boundingRect(mask.view(np.uint8))
+    return np.s_[y:y + h, x:x + w] if w else None
+
+
+def _padded(crop: np.ndarray) -> np.ndarray:
+    """``crop`` (bool) as uint8 with a 1-px border of background."""
+    return cv2.copyMakeBorder(crop.view(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+
+
+def _stages(crop: np.ndarray, threshold: float):
+    """``D_1``, importance, skeleton, pruned skeleton and smoothed mask of ``crop`` (padded uint8)."""
+    contours, parents, flat, ids, arc, perimeters = _contours(crop)
+    inside = crop.astype(bool)
+    u, c = _boundary_parameter(inside, flat, ids, arc)
+
+    front = march((c >= 0).reshape(inside.shape), inside=inside)
+    d1 = np.where(inside, front.distance, 0).astype(np.float32)
+    imp = collapse(front, u.reshape(inside.shape), c.reshape(inside.shape), perimeters, inside)
+    skeleton = imp > SKELETON_MIN
+    pruned = skeleton & (imp > threshold)
+    smoothed = march(pruned, -d1, stop=0.0).distance < 0
+    return d1, imp, skeleton, pruned, smoothed
+
+
+def _uncrop(crop: np.ndarray, box, shape) -> np.ndarray:
+    """``crop`` (padded by 1 px) put back at ``box`` in a zero array of ``shape``."""
+    out = np.zeros(shape, crop.dtype)
+    out[box] = crop[1:-1, 1:-1]
+    return out
+
+
+def _checked(mask, threshold):
+    """``mask`` checked (C-contiguous), and the threshold (:func:`auto_threshold` for ``None``)."""
+    mask = np.ascontiguousarray(_check_mask(mask))
+    if threshold is not None and not threshold >= 0:
+        raise ValueError(f"threshold must be a non-negative number of pixels, got {threshold}")
+    return mask, auto_threshold(mask) if threshold is None else threshold
+
+
+def _smoothing(mask: np.ndarray, threshold: float):
+    """The kept mask (:func:`_drop_insignificant`), its box and :func:`_stages` on it.
+
+    Box and stages are None when nothing is kept.
+    """
+    kept = _drop_insignificant(mask, threshold)
+    box = _box(kept)
+    if box is None:
+        return kept, None, None
+    return kept, box, _stages(_padded(kept[box]), threshold)
 
 
 def skeleton_smoothing(mask: np.ndarray, threshold: float | None = None) -> SmoothingResult:
@@ -183,43 +240,21 @@ def skeleton_smoothing(mask: np.ndarray, threshold: float | None = None) -> Smoo
     separate a hole from the outside, or two holes, and are kept). The
     re-inflation marches from the pruned skeleton with initial values ``-D_1``
     and stops at 0: ``{p : min_s |p - s| - D_1(s) < 0}``, a subset of the mask.
+    Every stage runs on the box of the kept silhouette, padded by one pixel.
     """
-    mask = _check_mask(mask)
-    if threshold is not None and not threshold >= 0:
-        raise ValueError(f"threshold must be a non-negative number of pixels, got {threshold}")
-    if threshold is None:
-        threshold = auto_threshold(mask)
-    kept = _drop_insignificant(mask, threshold)
-    rows, cols = np.flatnonzero(kept.any(axis=1)), np.flatnonzero(kept.any(axis=0))
-    if rows.size == 0:
+    mask, threshold = _checked(mask, threshold)
+    kept, box, stages = _smoothing(mask, threshold)
+    if box is None:
         zero = np.zeros(mask.shape, np.float32)
         return SmoothingResult(kept, zero, zero, kept, kept, kept, float(threshold))
-    box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
-    crop = np.pad(kept[box], 1).astype(np.uint8)
-    contours, parents, flat, ids, arc, perimeters = _contours(crop)
-    inside = crop.astype(bool)
-    u, c = _boundary_parameter(inside, flat, ids, arc)
-
-    front = march((c >= 0).reshape(inside.shape), inside=inside)
-    d1 = np.where(inside, front.distance, 0).astype(np.float32)
-    imp = collapse(front, u.reshape(inside.shape), c.reshape(inside.shape), perimeters, inside)
-    skeleton = imp > SKELETON_MIN
-    pruned = skeleton & (imp > threshold)
-    smoothed = march(pruned, -d1, stop=0.0).distance < 0
-
-    def uncrop(a, dtype):
-        out = np.zeros(mask.shape, dtype)
-        out[box] = a[1:-1, 1:-1]
-        return out
-
-    return SmoothingResult(uncrop(inside, bool), uncrop(d1, np.float32),
-                           uncrop(imp, np.float32), uncrop(skeleton, bool), uncrop(pruned, bool),
-                           uncrop(smoothed, bool), float(threshold))
+    return SmoothingResult(kept, *(_uncrop(a, box, mask.shape) for a in stages), float(threshold))
 
 
 def smooth_silhouette(mask: np.ndarray, threshold: float | None = None) -> np.ndarray:
-    """The smoothed silhouette of :func:`skeleton_smoothing`, bool (H, W)."""
-    return skeleton_smoothing(mask, threshold).smoothed
+    """The smoothed silhouette of :func:`skeleton_smoothing`, bool (H, W); only it is uncropped."""
+    mask, threshold = _checked(mask, threshold)
+    kept, box, stages = _smoothing(mask, threshold)
+    return kept if box is None else _uncrop(stages[-1], box, mask.shape)
 
 
 def smoothing_panel(result: SmoothingResult, raw: np.ndarray | None = None) -> np.ndarray:

@@ -167,7 +167,7 @@ class Tracker:
         raw = self.extractor(image, roi=roi, prior=prior)
         subject = self.extractor.last_info
         if subject is None and prior is not None:      # the person moved off the prediction
-            raw = self.extractor(image)
+            raw = self.extractor.reselect()              # the same frame's foreground, no prior
             subject = self.extractor.last_info
         lap("extract")
         if subject is None or subject.area < self.config.min_area:
@@ -341,6 +341,11 @@ class Summary:
     joint_3d_mm: float | None = None
     joint_angle_deg: float | None = None
     stage_ms: dict = field(default_factory=dict)
+    #: wall-clock ms per frame, from the frame in hand to its record queued in the log
+    #: (the stages plus building the record); the source's own time (decoding, or
+    #: rendering the demo) is ``source_ms``
+    frame_ms: list = field(default_factory=list)
+    source_ms: list = field(default_factory=list)
 
     @property
     def fps(self) -> float:
@@ -513,12 +518,17 @@ def track(source, output, *, frames: int | None = None, start: int = 0, init=Non
     ious: list[float] = []
     errors: list[dict] = []
     total_ms: dict[str, float] = {}
+    frame_ms: list[float] = []
+    source_ms: list[float] = []
     t0 = time.perf_counter()
     bar = tqdm(source, total=_length(source), unit="frame",
                desc="track", disable=not progress, file=sys.stderr, dynamic_ncols=True)
     try:
         with RunLog(output, metadata=metadata, images=images, image_every=image_every) as log:
+            done = time.perf_counter()
             for frame in bar:
+                got = time.perf_counter()
+                source_ms.append(1e3 * (got - done))
                 step = tracker.step(frame.index, frame.image)
                 clock = time.perf_counter()
                 rec = FrameRecord(frame.index, frame.time_s, {})
@@ -542,6 +552,8 @@ def track(source, output, *, frames: int | None = None, start: int = 0, init=Non
                 step.timings_ms["log"] = 1e3 * (time.perf_counter() - clock)
                 rec.fit = _fit_dict(step, frame.time_s, model)
                 log.write_frame(rec)
+                done = time.perf_counter()
+                frame_ms.append(1e3 * (done - got))
                 counts["frames"] += 1
                 counts[step.status] = counts.get(step.status, 0) + 1
                 counts["start"] += step.mode == "start"
@@ -564,4 +576,5 @@ def track(source, output, *, frames: int | None = None, start: int = 0, init=Non
         recoveries=counts["recovered"], no_person=counts["no_person"], starts=counts["start"],
         joint_2d_px=mean("joint_2d_px"), joint_3d_mm=mean("joint_3d_mm"),
         joint_angle_deg=mean("joint_angle_deg"),
-        stage_ms={k: v / n for k, v in total_ms.items()} if n else {})
+        stage_ms={k: v / n for k, v in total_ms.items()} if n else {},
+        frame_ms=frame_ms, source_ms=source_ms)

@@ -221,7 +221,7 @@ def test_non_finite_energy_at_the_start():
 
 def test_ptol_stops_when_the_image_points_stop_moving():
     # points = 100 x (a "camera" with 100 px per unit): Rosenbrock's slow valley
-    # ends once a step moves them less than ptol px RMS, and not before
+    # ends once a step moves them by no more than ptol px, and not before
     base = rosenbrock_gn()
 
     def evaluate(x):
@@ -233,7 +233,7 @@ def test_ptol_stops_when_the_image_points_stop_moving():
     assert stopped.status == "ptol" and stopped.converged and "ptol" in STATUS
     assert stopped.iterations < full.iterations
     last = np.array([h["step_norm"] for h in stopped.history if h["accepted"]])[-1]
-    assert 100.0 * last <= 0.5 + 1e-12                 # one point: its RMS displacement is 100 |dx|
+    assert 100.0 * last <= 0.5 + 1e-12                 # the point moves by 100 |dx|
     assert all(100.0 * h["step_norm"] > 0.5 for h in stopped.history[:-1] if h["accepted"])
     # without points the test never fires
     assert minimize(base, np.array([-1.2, 1.0]), -3.0, 3.0, max_iterations=200, ptol=0.5).status != "ptol"

@@ -83,6 +83,69 @@ def test_darker_than_shadow_min_is_foreground(rng):
     assert foreground(frame, background, shadow_min=0.2)[patch].mean() < 0.05
 
 
+def whole_image_foreground(frame, background, threshold, shadow, shadow_min=0.5):
+    """:func:`foreground`'s colour test on every pixel, as a reference."""
+    i, b = frame.astype(np.float32), background.astype(np.float32)
+    ii, bb, ib = (np.einsum("hwc,hwc->hw", u, v) for u, v in ((i, i), (b, b), (i, b)))
+    changed = ii - 2 * ib + bb > threshold ** 2
+    if shadow:
+        alpha = ib / np.maximum(bb, 1.0)
+        distortion = ii - alpha * ib
+        changed &= ~((alpha >= shadow_min) & (alpha <= 1.0) & (distortion <= threshold ** 2))
+    return changed
+
+
+@pytest.mark.parametrize("threshold", [0.0, 5.5, 17.3, 30.0, 254.5, 255.0, 300.0, 442.0])
+@pytest.mark.parametrize("shadow", [True, False])
+def test_foreground_tests_every_pixel_that_can_have_changed(rng, threshold, shadow):
+    background = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
+    frame = np.where(rng.random((H, W, 1)) < 0.5, rng.integers(0, 256, (H, W, 3)),
+                     background * rng.uniform(0.3, 1.1, (H, W, 1)) + rng.normal(0, 10, (H, W, 3)))
+    frame = np.clip(frame, 0, 255).astype(np.uint8)
+    expected = whole_image_foreground(frame, background, threshold, shadow)
+    np.testing.assert_array_equal(foreground(frame, background, threshold=threshold, shadow=shadow),
+                                  expected)
+    np.testing.assert_array_equal(foreground(frame[::-1, ::2], background[::-1, ::2],
+                                             threshold=threshold, shadow=shadow), expected[::-1, ::2])
+
+
+def specks(rng, density=0.3):
+    """Random blobs and single pixels over the whole frame, touching its edges; bool (H, W)."""
+    blobs = cv2.GaussianBlur(rng.random((H, W)), (0, 0), 2.0) > 0.52
+    return blobs | (rng.random((H, W)) < density * 0.05)
+
+
+@pytest.mark.parametrize("radius", [1, 2, 3])
+def test_clean_on_the_box_is_clean_on_the_whole_image(rng, radius):
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    for mask in (specks(rng), specks(rng) & person(80, 20), np.ones((H, W), bool)):
+        whole = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_OPEN, kernel)
+        whole = cv2.morphologyEx(whole, cv2.MORPH_CLOSE, kernel).view(bool)
+        np.testing.assert_array_equal(clean(mask, radius), whole)
+    assert not clean(np.zeros((H, W), bool), radius).any()
+
+
+def test_select_subject_reports_the_whole_image_labels(rng):
+    for k in range(6):
+        mask = specks(rng)
+        mask[:int(rng.integers(0, H // 2)), :int(rng.integers(0, W))] = False  # an odd-placed box
+        n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask.view(np.uint8),
+                                                                       connectivity=8)
+        chosen, info = select_subject(mask, min_area=1)
+        best = int(np.argmax(stats[1:, cv2.CC_STAT_AREA])) + 1
+        assert info.label == best and info.candidates == n - 1
+        assert info.bbox == tuple(int(v) for v in stats[best, :4])
+        assert info.centroid == tuple(float(v) for v in centroids[best])
+        np.testing.assert_array_equal(chosen, labels == best)
+
+
+def test_roi_outside_the_image_selects_nothing(rng):
+    mask = np.ones((H, W), bool)
+    for roi in [(-30, 0, 20, 20), (0, -30, 20, 20), (W, 0, 20, 20), (0, H + 5, 20, 20)]:
+        chosen, info = select_subject(mask, roi=roi)
+        assert info is None and not chosen.any(), roi
+
+
 def test_morphology_removes_specks_and_fills_pinholes():
     mask = np.zeros((H, W), bool)
     mask[30:90, 40:100] = True
@@ -155,6 +218,34 @@ def test_roi_and_prior_select_the_right_one_of_two_people(rng):
     ext = SilhouetteExtractor(background, roi=(100, 30, 60, 90))
     assert iou(ext(frame), small) > 0.9
     assert iou(ext(frame, roi=(0, 0, 80, 120)), big) > 0.9
+
+
+def test_reselect_chooses_again_from_the_same_frame(rng):
+    bg = textured_background(rng)
+    big, small = person(45, 15, 1.1), person(125, 40, 0.7)
+    frame, background = render(rng, bg, [big, small]), np.clip(bg, 0, 255).astype(np.uint8)
+    ext = SilhouetteExtractor(background)
+    with pytest.raises(ValueError, match="no frame"):
+        ext.reselect()
+    nowhere = np.zeros((H, W), bool)
+    nowhere[:4, :4] = True
+    assert not ext(frame, prior=nowhere).any() and ext.last_info is None
+    np.testing.assert_array_equal(ext.reselect(), extract_silhouette(frame, background))
+    assert ext.last_info.reason == "largest component"
+    assert iou(ext.reselect(roi=(100, 30, 60, 90)), small) > 0.9 and "roi" in ext.last_info.reason
+
+
+def test_reselect_does_not_update_an_adaptive_background(rng):
+    bg = textured_background(rng)
+    once, twice = (SilhouetteExtractor(method="mog2", history=50) for _ in range(2))
+    nowhere = np.zeros((H, W), bool)
+    nowhere[:4, :4] = True
+    for k in range(8):
+        frame = render(rng, bg, [person(40 + 10 * k, 20)] if k > 3 else [])
+        expected = once(frame)
+        twice(frame, prior=nowhere)
+        np.testing.assert_array_equal(twice.reselect(), expected)
+        assert (twice.last_info is None) == (once.last_info is None)
 
 
 def test_all_background_frame_gives_an_empty_mask_and_no_subject(rng):

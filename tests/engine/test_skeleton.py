@@ -139,6 +139,22 @@ def test_larger_thresholds_smooth_more(person):
     assert kept == sorted(kept, reverse=True) and kept[-1] < kept[0]
 
 
+def test_the_same_anywhere_in_the_frame(person):
+    raw = noisy(person, seed=3)[20:200, 90:230]   # cut: at the frame's edge, or beside background
+    fields = ("mask", "distance", "importance", "skeleton", "pruned", "smoothed")
+    results = []
+    for top, left in ((0, 0), (37, 101), (120, 260)):
+        frame = np.zeros((300, 400), bool)
+        frame[top:top + 180, left:left + 140] = raw
+        r = skeleton_smoothing(frame)
+        np.testing.assert_array_equal(smooth_silhouette(frame), r.smoothed)
+        assert r.mask.sum() == r.mask[top:top + 180, left:left + 140].sum()
+        results.append([getattr(r, f)[top:top + 180, left:left + 140] for f in fields])
+    for other in results[1:]:
+        for a, b in zip(results[0], other):
+            np.testing.assert_array_equal(a, b)
+
+
 def test_empty_and_full_masks():
     r = skeleton_smoothing(np.zeros((20, 30), bool))
     assert not r.smoothed.any() and not r.skeleton.any() and (r.distance == 0).all()

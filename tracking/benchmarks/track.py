@@ -1,10 +1,17 @@
 """Bench ``track``: the whole pipeline on the built-in demo, end to end, and its stages.
 
 One :func:`~silpose.tracking.tracker.track` run over the demo (30 frames, 5
-in quick mode) with every channel logged, read back from its run log: the
-time per tracked frame and per stage (the first frame, the automatic start, is
-reported apart), with the run's accuracy against the demo's truth. No peer
-tracks from silhouettes in one call, so the rows stand alone.
+in quick mode) with every channel logged: the wall-clock time per tracked
+frame (:attr:`Summary.frame_ms`, from the frame in hand to its record queued
+in the log; the first frame, the automatic start, is reported apart) and,
+from the run log, per stage, with the run's accuracy against the demo's
+truth. Stage "log" builds the frame's record (the 3D scene, the overlay, the
+errors against the truth); "write" is the rest of the frame's wall-clock time,
+handing the record to the log's writer thread (which encodes and writes it
+while the next frame is tracked, and makes ``write_frame`` wait when it falls
+behind). "source" is the demo's own rendering of the frame, which a video
+replaces by decoding. No peer tracks from silhouettes in one call, so the rows
+stand alone.
 """
 
 from __future__ import annotations
@@ -31,14 +38,17 @@ def bench_track(quick: bool) -> list[Row]:
         summary = track(None, path, frames=n, progress=False)
         fits = [f.fit for f in read_log(path)]
     size = f"demo {n} frames 640x480"
-    start = sum(fits[0]["timings_ms"].values())
-    tracked = [f for f in fits if f["mode"] == "track"]
-    accuracy = {"fps": round(summary.fps, 3), "mean_iou": summary.mean_iou,
-                "joint_2d_px": summary.joint_2d_px, "joint_3d_mm": summary.joint_3d_mm,
-                "joint_angle_deg": summary.joint_angle_deg}
-    rows = [_row("frame (tracked)", size, [sum(f["timings_ms"].values()) for f in tracked] or [start],
-                 accuracy=accuracy, note=f"automatic start (frame 0, with compilation) {start:.0f} ms; "
-                                         f"failures {summary.failures}, recoveries {summary.recoveries}")]
+    tracked = [i for i, f in enumerate(fits) if f["mode"] == "track"] or [0]
+    frame = [summary.frame_ms[i] for i in tracked]
+    accuracy = {"fps_tracked": round(1e3 / statistics.median(frame), 2), "fps_run": round(summary.fps, 3),
+                "mean_iou": summary.mean_iou, "joint_2d_px": summary.joint_2d_px,
+                "joint_3d_mm": summary.joint_3d_mm, "joint_angle_deg": summary.joint_angle_deg}
+    rows = [_row("frame (tracked)", size, frame, accuracy=accuracy,
+                 note=f"automatic start (frame 0, with compilation) {summary.frame_ms[0]:.0f} ms; "
+                      f"failures {summary.failures}, recoveries {summary.recoveries}")]
     for stage in fits[0]["timings_ms"]:
-        rows.append(_row(f"stage {stage}", size, [f["timings_ms"][stage] for f in tracked or fits[:1]]))
+        rows.append(_row(f"stage {stage}", size, [fits[i]["timings_ms"][stage] for i in tracked]))
+    rows.append(_row("stage write", size, [summary.frame_ms[i] - sum(fits[i]["timings_ms"].values())
+                                            for i in tracked]))
+    rows.append(_row("source (demo rendering)", size, [summary.source_ms[i] for i in tracked]))
     return rows
