@@ -21,7 +21,6 @@ from .body import BodyModel
 from .camera import Camera
 from .optimizer import Evaluation, minimize
 from .prior import SIGMA_REFERENCE, non_penetration, reference_pull, rest_prior
-from .render import render_silhouette
 
 
 #: Default ``ptol`` of :func:`fit_frame`, pixels: a step that moves no node of
@@ -41,6 +40,7 @@ class FitResult:
     iou: float = float("nan")
     history: list = field(default_factory=list)
     timings: dict = field(default_factory=dict)
+    masks: list | None = None   # the model's silhouette in each view at ``params``
 
 
 def _views(camera, silhouette):
@@ -152,12 +152,13 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
         x = full(xe)
         k = cols.size
         energy, g, H, parts = 0.0, np.zeros(k), np.zeros((k, k)), {}
-        contributions, points = [], []
+        contributions, points, masks = [], [], []
         kin = model.kinematics(x)
         for obs in observations:
             view = lk.view_model(model, x, obs.camera, cols, kin)
             contributions += [(name, term(view, obs, sig[name])) for name, term in term_fns.items()]
             points.append(np.where(view.projection.in_front[:, None], view.projection.xy, 0.0))
+            masks.append(view.raster.mask)
         if penetration:
             contributions.append(("penetration", non_penetration(model, x, kin, cols)))
         if reference is not None:
@@ -169,7 +170,7 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
             g += term.gradient
             H += term.hessian
             parts[name] = parts.get(name, 0.0) + term.energy
-        return Evaluation(energy, g, H, parts, np.concatenate(points))
+        return Evaluation(energy, g, H, parts, np.concatenate(points), masks)
 
     t_opt = time.perf_counter()
     res = minimize(evaluate, x0[cols], lo[cols], hi[cols], max_iterations=max_iterations,
@@ -178,9 +179,10 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
                    callback=callback)
     t_opt = time.perf_counter() - t_opt
     x = full(res.x)
-    score = float(np.mean([iou(render_silhouette(model, x, o.camera), o.silhouette) for o in observations]))
+    masks = res.evaluation.detail   # rendered at res.x by its evaluation
+    score = float(np.mean([iou(mask, o.silhouette) for mask, o in zip(masks, observations)]))
     timings = {"fields_ms": 1e3 * t_fields, "optimize_ms": 1e3 * t_opt,
                "evaluations": len(res.history) + 1,
                "total_ms": 1e3 * (time.perf_counter() - t_start)}
     return FitResult(x, res.energy, dict(res.evaluation.terms), res.iterations, res.converged,
-                     res.status, res.lam, score, res.history, timings)
+                     res.status, res.lam, score, res.history, timings, masks)

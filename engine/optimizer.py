@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -47,6 +47,8 @@ class Evaluation:
     for the history; the optimiser only uses their sum, ``energy``. ``points``,
     optional, are what the parameters move in the image (the model's projected
     nodes, ``(M, 2)`` pixels) for the ``ptol`` test of :func:`minimize`.
+    ``detail`` is the caller's own, returned with the best evaluation and
+    otherwise ignored (``fit_frame``: the model's rendered silhouettes).
     """
 
     energy: float
@@ -54,6 +56,7 @@ class Evaluation:
     hessian: np.ndarray
     terms: dict[str, float] = field(default_factory=dict)
     points: np.ndarray | None = None
+    detail: Any = None
 
 
 @dataclass
@@ -259,7 +262,7 @@ def _checked(ev: Evaluation, n: int) -> Evaluation:
         raise ValueError(f"evaluate must return gradient ({n},) and hessian ({n}, {n}), "
                          f"got {g.shape} and {h.shape}")
     points = None if ev.points is None else np.asarray(ev.points, dtype=np.float64)
-    return Evaluation(float(ev.energy), g, h, dict(ev.terms), points)
+    return Evaluation(float(ev.energy), g, h, dict(ev.terms), points, ev.detail)
 
 
 def _finite(ev: Evaluation) -> bool:

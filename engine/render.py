@@ -76,10 +76,12 @@ def skeleton_segments(model: BodyModel) -> list[tuple[int, int]]:
 
 
 def draw_overlay(frame, model: BodyModel, params, camera: Camera, *, colour=(0, 255, 255),
-                 silhouette=None) -> np.ndarray:
+                 silhouette=None, mask=None) -> np.ndarray:
     """The model's outline and skeleton drawn on a copy of ``frame`` (BGR).
 
     With ``silhouette`` (the observed mask) its outline is drawn too, in magenta.
+    ``mask`` is the model's own silhouette at ``params`` when already rendered
+    (e.g. :attr:`FitResult.masks`); else it is rendered here.
     """
     image = np.array(frame, dtype=np.uint8, copy=True)
     if image.ndim == 2:
@@ -87,7 +89,8 @@ def draw_overlay(frame, model: BodyModel, params, camera: Camera, *, colour=(0, 
     if silhouette is not None:
         contours, _ = cv2.findContours(silhouette.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         cv2.drawContours(image, contours, -1, (255, 0, 255), 1, cv2.LINE_AA)
-    mask = render_silhouette(model, params, camera)
+    if mask is None:
+        mask = render_silhouette(model, params, camera)
     contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
     cv2.drawContours(image, contours, -1, colour, 2, cv2.LINE_AA)
     proj = camera.project(model.joint_positions(params))

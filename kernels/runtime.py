@@ -6,6 +6,13 @@ never has to touch ``ti.init``. The architecture comes from :func:`init`'s
 ``cuda``, ``vulkan``, ``metal``, ``gpu``), else the CPU. ``SILPOSE_THREADS``
 sets the CPU thread count. The offline cache is on, so kernels compile once per
 machine, not once per process.
+
+The CPU's threads are Taichi's: :func:`init` also limits BLAS (numpy's
+matrix products) to one thread, process-wide. silpose's products are small
+(Gauss–Newton sums of a few thousand rows × 34), and BLAS's own thread pool
+spinning against Taichi's on the same cores made one such product take
+0.5–49 ms instead of 0.21 ms single-threaded (2 cores, loaded).
+``blas_threads=None`` leaves BLAS alone.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ import os
 os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")  # keep our CLI's stdout clean
 
 import taichi as ti  # noqa: E402
+import threadpoolctl  # noqa: E402
 
 _ARCHES = {
     "cpu": ti.cpu,
@@ -29,7 +37,8 @@ _ARCHES = {
 _state: dict = {}
 
 
-def init(arch: str | None = None, threads: int | None = None, *, debug: bool = False) -> str:
+def init(arch: str | None = None, threads: int | None = None, *, debug: bool = False,
+         blas_threads: int | None = 1) -> str:
     """Initialise Taichi once and return the name of the architecture in use.
 
     Calling it again with the same settings is a no-op; asking for a different
@@ -53,6 +62,8 @@ def init(arch: str | None = None, threads: int | None = None, *, debug: bool = F
         kwargs["cpu_max_num_threads"] = int(threads)
     with contextlib.redirect_stdout(io.StringIO()):  # ti.init prints "Starting on arch=..."
         ti.init(**kwargs)
+    if blas_threads is not None:
+        threadpoolctl.threadpool_limits(blas_threads, user_api="blas")
     _state.update(requested=name, arch=str(ti.lang.impl.current_cfg().arch).split(".")[-1],
                   threads=threads or os.cpu_count())
     return _state["arch"]

@@ -1,0 +1,20 @@
+import pytest
+import threadpoolctl
+
+from silpose.kernels import runtime
+
+
+def test_one_initialisation_owns_the_threads():
+    arch = runtime.init()                      # already initialised by conftest: a no-op
+    assert arch == runtime.arch() and runtime.threads() >= 1
+    # numpy's BLAS, the one silpose's matrix products run on (libraries loaded later keep theirs)
+    blas = [p for p in threadpoolctl.threadpool_info() if p["user_api"] == "blas" and "numpy" in p["filepath"]]
+    assert blas and all(p["num_threads"] == 1 for p in blas)
+
+
+def test_bad_arch_requests():
+    with pytest.raises(ValueError, match="unknown Taichi arch"):
+        runtime.init("tpu")
+    other = "cuda" if runtime.arch() != "cuda" else "vulkan"
+    with pytest.raises(RuntimeError, match="already initialised"):
+        runtime.init(other)
