@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from silpose.kernels import collapse, march
-from silpose.kernels.fmm import _check_mask
+from silpose.kernels.checks import bool_mask
 
 #: Importance (px of boundary) above which a pixel counts as a skeleton point at
 #: all: 4-neighbours whose fronts start at neighbouring boundary pixels differ by
@@ -83,7 +83,7 @@ def auto_threshold(mask: np.ndarray) -> float:
     best of the noisy-person study in ``silpose bench --suite smooth`` and lands
     within 0.005 IoU of the best threshold on ``skimage.data.horse()`` as well.
     """
-    return float(AUTO_FACTOR * np.sqrt(np.count_nonzero(_check_mask(mask))))
+    return float(AUTO_FACTOR * np.sqrt(np.count_nonzero(bool_mask(mask))))
 
 
 def _contours(mask: np.ndarray):
@@ -188,7 +188,7 @@ def _uncrop(crop: np.ndarray, box, shape) -> np.ndarray:
 
 def _checked(mask, threshold):
     """``mask`` checked (C-contiguous), and the threshold (:func:`auto_threshold` for ``None``)."""
-    mask = np.ascontiguousarray(_check_mask(mask))
+    mask = np.ascontiguousarray(bool_mask(mask))
     if threshold is not None and not threshold >= 0:
         raise ValueError(f"threshold must be a non-negative number of pixels, got {threshold}")
     return mask, auto_threshold(mask) if threshold is None else threshold
@@ -263,7 +263,7 @@ def smoothing_panel(result: SmoothingResult, raw: np.ndarray | None = None) -> n
     ``raw`` is the silhouette as given (default ``result.mask``, which has the
     small holes filled and small blobs erased); the smoothed tile outlines it in red.
     """
-    raw = result.mask if raw is None else _check_mask(raw)
+    raw = result.mask if raw is None else bool_mask(raw)
 
     def gray(m):
         return cv2.cvtColor(m.astype(np.uint8) * 255, cv2.COLOR_GRAY2BGR)

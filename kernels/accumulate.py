@@ -16,6 +16,7 @@ import numpy as np
 import taichi as ti
 
 from . import runtime
+from .checks import real_array
 
 __all__ = ["BLOCKS", "accumulate", "gauss_newton"]
 
@@ -67,19 +68,6 @@ def _tiles(A: ti.types.ndarray(dtype=_V4, ndim=2), U: ti.types.ndarray(dtype=_V4
                 acc += A[r, cp].outer_product(U[r, cq])
             for k, m in ti.static(ti.ndrange(4, 4)):
                 H[b, 4 * cp + k, 4 * cq + m] = acc[k, m]
-
-
-def _array(x, name: str, shape: tuple, finite: bool = True) -> np.ndarray:
-    """``x`` as contiguous float64 of ``shape`` (None = any), finite, or ValueError."""
-    x = np.asarray(x)
-    if x.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, x.shape)):
-        want = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
-        raise ValueError(f"{name} must have shape {want}, got {x.shape}")
-    if not (np.issubdtype(x.dtype, np.floating) or np.issubdtype(x.dtype, np.integer)):
-        raise ValueError(f"{name} must be real numbers, got dtype {x.dtype}")
-    if finite and not np.isfinite(x).all():
-        raise ValueError(f"{name} contains NaN or infinite values")
-    return np.ascontiguousarray(x, np.float64)
 
 
 _cache: dict = {}
@@ -164,11 +152,11 @@ def accumulate(J, v, M, w=None):
     same size, so calls are not thread-safe. A BLAS GEMM on the same A, U was
     measured no faster here (2 cores, shared) than the symmetric tile kernel.
     """
-    J = _array(J, "J", (None, 2, None), finite=False)
+    J = real_array(J, "J", (None, 2, None), finite=False)
     n = len(J)
-    v = _array(v, "v", (n, 2), finite=False)
-    M = _array(M, "M", (n, 2, 2), finite=False)
-    w = np.ones(n) if w is None else _array(w, "w", (n,), finite=False)
+    v = real_array(v, "v", (n, 2), finite=False)
+    M = real_array(M, "M", (n, 2, 2), finite=False)
+    w = np.ones(n) if w is None else real_array(w, "w", (n,), finite=False)
     return _reduce(J, v, M, w, ("J", "v", "M", "w"))
 
 
@@ -200,10 +188,10 @@ def gauss_newton(J, r, w=None):
     than the blocked kernel of :func:`accumulate` at 3,400 rows x 32 on 2
     cores. Deterministic for a fixed BLAS thread count.
     """
-    J = _array(J, "J", (None, None), finite=False)
+    J = real_array(J, "J", (None, None), finite=False)
     n = len(J)
-    r = _array(r, "r", (n,), finite=False)
-    Jw = J if w is None else J * _array(w, "w", (n,), finite=False)[:, None]
+    r = real_array(r, "r", (n,), finite=False)
+    Jw = J if w is None else J * real_array(w, "w", (n,), finite=False)[:, None]
     g, H = Jw.T @ r, Jw.T @ J
     if not (np.isfinite(g).all() and np.isfinite(H).all()):
         for x, name in ((J, "J"), (r, "r"), (w, "w")):

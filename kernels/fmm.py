@@ -58,6 +58,7 @@ import numpy as np
 import taichi as ti
 
 from . import runtime
+from .checks import bool_mask
 
 _F32_MAX = float(np.finfo(np.float32).max)
 _DI = (-1, -1, -1, 0, 0, 1, 1, 1)
@@ -205,7 +206,7 @@ def collapse(front: March, u: np.ndarray, contour: np.ndarray, perimeters: np.nd
         ``sum(perimeters)`` where a neighbour's front comes from another
         contour. 0 outside ``region``.
     """
-    region = _check_mask(region, "region")
+    region = bool_mask(region, "region")
     shape = front.nearest.shape
     if region.shape != shape or np.shape(u) != shape or np.shape(contour) != shape:
         raise ValueError(f"u, contour and region must have shape {shape}")
@@ -218,15 +219,6 @@ def collapse(front: March, u: np.ndarray, contour: np.ndarray, perimeters: np.nd
                      perimeters if perimeters.size else np.zeros(1, np.float32),
                      float(perimeters.sum()), out)
     return out
-
-
-def _check_mask(mask, name: str = "mask") -> np.ndarray:
-    if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_:
-        raise ValueError(f"{name} must be a bool numpy array, got "
-                         f"{getattr(mask, 'dtype', type(mask).__name__)}")
-    if mask.ndim != 2 or mask.size == 0:
-        raise ValueError(f"{name} must be a non-empty 2-D (H, W) array, got shape {mask.shape}")
-    return mask
 
 
 def march(seeds: np.ndarray, values: np.ndarray | float = 0.0, *, stop: float | None = None,
@@ -262,13 +254,13 @@ def march(seeds: np.ndarray, values: np.ndarray | float = 0.0, *, stop: float | 
     the nearest seed carried by the front; see the module notes for the update
     and the queue. No seeds: ``+inf`` everywhere.
     """
-    seeds = _check_mask(seeds, "seeds")
+    seeds = bool_mask(seeds, "seeds")
     values = np.asarray(values, dtype=np.float32)
     if values.ndim and values.shape != seeds.shape:
         raise ValueError(f"values has shape {values.shape}, expected {seeds.shape} or a scalar")
     if not np.isfinite(values if values.ndim == 0 else values[seeds]).all():
         raise ValueError("values must be finite on the seeds")
-    if inside is not None and _check_mask(inside, "inside").shape != seeds.shape:
+    if inside is not None and bool_mask(inside, "inside").shape != seeds.shape:
         raise ValueError(f"inside has shape {inside.shape}, expected {seeds.shape}")
     if not bucket > 0:
         raise ValueError(f"bucket must be positive, got {bucket}")
@@ -322,7 +314,7 @@ def distance_transform(mask: np.ndarray, *, max_distance: float | None = None) -
     Matches ``scipy.ndimage.distance_transform_edt(~mask)`` to a mean error of
     well under 0.3 px (module notes; ``tests/kernels/test_fmm.py``).
     """
-    return march(_check_mask(mask), 0.0, stop=max_distance).distance
+    return march(bool_mask(mask), 0.0, stop=max_distance).distance
 
 
 def inward_distance(mask: np.ndarray, *, max_distance: float | None = None) -> np.ndarray:
@@ -333,14 +325,14 @@ def inward_distance(mask: np.ndarray, *, max_distance: float | None = None) -> n
     the background pixels 4-adjacent to the mask (the nearest background pixel
     of any mask pixel is one of them) and enters only the mask.
     """
-    d = march(border(~_check_mask(mask)), 0.0, stop=max_distance, inside=mask).distance
+    d = march(border(~bool_mask(mask)), 0.0, stop=max_distance, inside=mask).distance
     d[~mask] = 0
     return d
 
 
 def border(region: np.ndarray) -> np.ndarray:
     """Pixels of ``region`` with a 4-neighbour outside it (within the image), bool (H, W)."""
-    out = np.zeros_like(_check_mask(region, "region"))
+    out = np.zeros_like(bool_mask(region, "region"))
     for axis in (0, 1):
         step = np.diff(region, axis=axis)
         lo, hi = [slice(None)] * 2, [slice(None)] * 2

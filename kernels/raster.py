@@ -17,6 +17,7 @@ import numpy as np
 import taichi as ti
 
 from . import runtime
+from .checks import real_array, triangle_indices
 
 __all__ = ["Raster", "rasterize", "triangle_pixel_area", "signed_area"]
 
@@ -186,39 +187,6 @@ def _decode(keys: np.ndarray, out_depth: np.ndarray, out_id: np.ndarray) -> None
 # --------------------------------------------------------------------------- checks
 
 
-def _points(xy, name="xy") -> np.ndarray:
-    xy = np.asarray(xy)
-    if xy.ndim != 2 or xy.shape[1] != 2:
-        raise ValueError(f"{name} must have shape (N, 2), got {xy.shape}")
-    if not np.issubdtype(xy.dtype, np.number) or np.iscomplexobj(xy):
-        raise ValueError(f"{name} must be real numbers, got dtype {xy.dtype}")
-    if not np.isfinite(xy).all():
-        raise ValueError(f"{name} contains NaN or infinite coordinates")
-    return xy
-
-
-def _depths(depth, n: int) -> np.ndarray:
-    depth = np.asarray(depth)
-    if depth.shape != (n,):
-        raise ValueError(f"depth must have shape ({n},) to match xy, got {depth.shape}")
-    if not np.issubdtype(depth.dtype, np.number) or np.iscomplexobj(depth):
-        raise ValueError(f"depth must be real numbers, got dtype {depth.dtype}")
-    if not np.isfinite(depth).all():
-        raise ValueError("depth contains NaN or infinite values")
-    return depth
-
-
-def _triangles(triangles, n: int) -> np.ndarray:
-    triangles = np.asarray(triangles)
-    if triangles.ndim != 2 or triangles.shape[1] != 3:
-        raise ValueError(f"triangles must have shape (T, 3), got {triangles.shape}")
-    if triangles.size and not np.issubdtype(triangles.dtype, np.integer):
-        raise ValueError(f"triangles must be integer vertex indices, got dtype {triangles.dtype}")
-    if triangles.size and (triangles.min() < 0 or triangles.max() >= n):
-        raise ValueError(f"triangles index vertices outside [0, {n})")
-    return triangles
-
-
 # --------------------------------------------------------------------------- API
 
 
@@ -294,9 +262,9 @@ def rasterize(xy, depth, triangles, shape, *, near: float = 1e-3, cull: int = 0)
     height, width = (int(s) for s in shape)
     if height <= 0 or width <= 0:
         raise ValueError(f"shape must be a positive (H, W), got {tuple(shape)}")
-    xy = _points(xy)
-    depth = _depths(depth, len(xy))
-    triangles = _triangles(triangles, len(xy))
+    xy = real_array(xy, "xy", (None, 2))
+    depth = real_array(depth, "depth", (len(xy),))
+    triangles = triangle_indices(triangles, len(xy))
     runtime.ensure()
     keys = _key_buffer((height, width))
     out_depth = np.full((height, width), np.inf, np.float32)
@@ -372,8 +340,8 @@ def signed_area(xy, triangles) -> np.ndarray:
     occlusion exactly, but is piecewise constant in the pose: it has no useful
     derivative.
     """
-    xy = _points(xy)
-    triangles = _triangles(triangles, len(xy))
-    p = xy[triangles].astype(np.float64)                        # (T, 3, 2)
+    xy = real_array(xy, "xy", (None, 2))
+    triangles = triangle_indices(triangles, len(xy))
+    p = xy[triangles]                        # (T, 3, 2)
     x, y = p[..., 0], p[..., 1]
     return 0.5 * (x * (np.roll(y, -1, 1) - np.roll(y, -2, 1))).sum(1)

@@ -10,6 +10,7 @@ import numpy as np
 import taichi as ti
 
 from . import runtime
+from .checks import real_array
 
 __all__ = ["sample_field"]
 
@@ -121,22 +122,14 @@ def sample_field(field, points):
     field = np.asarray(field)
     if field.ndim != 2 or field.size == 0:
         raise ValueError(f"field must be a non-empty (H, W) array, got shape {field.shape}")
-    if not (np.issubdtype(field.dtype, np.floating) or np.issubdtype(field.dtype, np.integer)):
-        raise ValueError(f"field must be real numbers, got dtype {field.dtype}")
+    field = real_array(field, "field", (None, None), dtype=np.float32, finite=False)
     if not np.isfinite(field).all():
         raise ValueError("field contains NaN or infinite values (an empty silhouette's distance "
                          "transform is +inf everywhere); nothing to sample")
-    points = np.asarray(points)
-    if points.ndim != 2 or points.shape[1] != 2:
-        raise ValueError(f"points must have shape (N, 2), got {points.shape}")
-    if not (np.issubdtype(points.dtype, np.floating) or np.issubdtype(points.dtype, np.integer)):
-        raise ValueError(f"points must be real numbers, got dtype {points.dtype}")
-    if not np.isfinite(points).all():
-        raise ValueError("points contain NaN or infinite coordinates")
+    points = real_array(points, "points", (None, 2))
     n = len(points)
     value, grad, hess = np.empty(n), np.empty((n, 2)), np.empty((n, 2, 2))
     if n:
         runtime.ensure()
-        _sample(np.ascontiguousarray(field, np.float32), np.ascontiguousarray(points, np.float64),
-                value, grad, hess)
+        _sample(field, points, value, grad, hess)
     return value, grad, hess

@@ -16,7 +16,8 @@ import numpy as np
 import taichi as ti
 
 from . import runtime
-from .raster import Raster, _depths, _points, _triangles
+from .checks import real_array, triangle_indices
+from .raster import Raster
 
 __all__ = ["Incidence", "Visibility", "incidence", "visible_area", "visible_nodes"]
 
@@ -93,7 +94,7 @@ class Incidence:
 
 def incidence(triangles, n_nodes: int) -> Incidence:
     """The corners of ``triangles`` grouped by node (build once per mesh)."""
-    triangles = _triangles(triangles, n_nodes)
+    triangles = triangle_indices(triangles, n_nodes)
     flat = triangles.ravel()
     order = np.argsort(flat, kind="stable")
     t, c = np.divmod(order, 3)
@@ -162,15 +163,14 @@ def visible_nodes(raster: Raster, xy, depth, *, tol: float = 1e-2, near: float =
     away (1 % of the depth by default: 3 cm at 3 m). Nodes outside the image
     are visible when in front of the camera (nothing is known to hide them).
     """
-    xy = _points(xy)
-    depth = _depths(depth, len(xy))
+    xy = real_array(xy, "xy", (None, 2))
+    depth = real_array(depth, "depth", (len(xy),))
     scale = _scale(tol)
     zbuf = _zbuffer(raster)
     out = np.empty(len(xy), np.uint8)
     if len(xy):
         runtime.ensure()
-        _visible(zbuf, np.ascontiguousarray(xy, np.float64), np.ascontiguousarray(depth, np.float64),
-                 scale, float(near), out)
+        _visible(zbuf, xy, depth, scale, float(near), out)
     return out.view(bool)
 
 
@@ -196,10 +196,10 @@ def visible_area(raster: Raster, xy, depth, triangles, *, incident: Incidence | 
         derivative with respect to node n's image point: for each visible
         triangle with n at corner i, ``½ (y_{i+1} − y_{i+2}, x_{i+2} − x_{i+1})``.
     """
-    xy = np.ascontiguousarray(_points(xy), np.float64)
+    xy = real_array(xy, "xy", (None, 2))
     n = len(xy)
-    depth = np.ascontiguousarray(_depths(depth, n), np.float64)
-    triangles = np.ascontiguousarray(_triangles(triangles, n), np.int32)
+    depth = real_array(depth, "depth", (n,))
+    triangles = triangle_indices(triangles, n)
     incident = incident or incidence(triangles, n)
     if incident.start.shape != (n + 1,) or incident.corner.shape != (triangles.size, 3):
         raise ValueError("incident does not belong to these triangles")
