@@ -317,7 +317,8 @@ def explanation(view: ModelView, obs: Observation, sigma: float, *, max_pixels: 
         return Term.zero(k)
     stride = max(1, int(np.ceil(len(missed) / max_pixels)))
     missed = missed[::stride]
-    node = nodes[cKDTree(view.projection.xy[nodes]).query(missed)[1]]
+    tree = cKDTree(view.projection.xy[nodes], balanced_tree=False, compact_nodes=False)  # faster to build
+    node = nodes[tree.query(missed)[1]]
     r = view.projection.xy[node] - missed                         # (M, 2) residual vectors
     g, H = gauss_newton(view.J[node].reshape(-1, k), r.ravel())  # two rows (x, y) per pixel
     w = _scale(sigma) * stride / obs.area
