@@ -38,6 +38,9 @@ def test_fit_returns_to_the_true_pose(model, camera, pose):
     seen = []
     res = fit_frame(model, camera, sil, init, max_iterations=20, callback=lambda x, rec: seen.append(x))
     assert res.iou >= 0.97 > before
+    # the silhouette handed back is the model's at the result, and the IoU is taken on it
+    assert np.array_equal(res.masks[0], render_silhouette(model, res.params, camera))
+    assert res.iou == pytest.approx(iou(res.masks[0], sil), abs=1e-12)
     assert res.energy < res.history[0]["trial_energy"] or res.energy < res.history[0]["energy"] * 1.0 + 1e-12
     # every iterate inside the joint limits
     lo, hi = model.limits
