@@ -26,11 +26,13 @@ from functools import cached_property
 
 import numpy as np
 
+from silpose.kernels.projection import Articulation, articulation
 from silpose.kernels.visible import Incidence, incidence
 
 from . import superquadric as sq
 
 D = np.pi / 180
+_NEXT, _PREV = np.array([1, 2, 0]), np.array([2, 0, 1])  # a × b = a[_NEXT] b[_PREV] − a[_PREV] b[_NEXT]
 
 
 @dataclass(frozen=True)
@@ -157,6 +159,7 @@ class BodyModel:
             self.estimated = self.joint_mask.copy()
         self.grid = sq.angular_grid(self.rings, self.segments)
         self._shape_cache: tuple[bytes, np.ndarray] | None = None
+        self._articulations: dict[bytes, Articulation] = {}
 
     @classmethod
     def default(cls, rings: int = 15, segments: int = 24) -> "BodyModel":
@@ -190,6 +193,12 @@ class BodyModel:
         lo += [p[2] for p in PROPORTIONS]
         hi += [p[3] for p in PROPORTIONS]
         return np.array(lo), np.array(hi)
+
+    @cached_property
+    def _within(self) -> tuple[np.ndarray, np.ndarray]:
+        """The limits widened by the 1e-9 that :meth:`check` tolerates."""
+        lo, hi = self.limits
+        return lo - 1e-9, hi + 1e-9
 
     @property
     def n_nodes(self) -> int:
@@ -231,13 +240,15 @@ class BodyModel:
         x = np.asarray(params, dtype=np.float64)
         if x.shape != (len(self.param_names),):
             raise ValueError(f"parameter vector must have shape ({len(self.param_names)},), got {x.shape}")
+        if not clip and ((x >= self._within[0]) & (x <= self._within[1])).all():  # NaN fails this
+            return x
         bad = ~np.isfinite(x)
         if bad.any():
             raise ValueError(f"parameters are not finite: {[self.param_names[i] for i in np.flatnonzero(bad)][:5]}")
         lo, hi = self.limits
         if clip:
             return np.clip(x, lo, hi)
-        out = np.flatnonzero((x < lo - 1e-9) | (x > hi + 1e-9))
+        out = np.flatnonzero((x < self._within[0]) | (x > self._within[1]))
         if out.size:
             i = out[0]
             raise ValueError(f"parameter {self.param_names[i]} = {x[i]:.4g} outside its limits "
@@ -267,22 +278,58 @@ class BodyModel:
         return chain, np.array(tparam), np.array(tpart, dtype=np.int32)
 
     @cached_property
-    def _twist_layout(self):
-        """Index arrays of the rotational twists (param, axis, sign, slot) and of the
-        proportion twists (slot, component, coefficient), slots as in :attr:`_chain`."""
-        chain, _, _ = self._chain
-        rot, off, k = [], [], 3
-        for *_, props, dofs in chain:
-            for _, comp, coef in props:
-                off.append((k, comp, coef))
+    def _fk_layout(self) -> dict:
+        """Static arrays of :meth:`kinematics`: the tree with one node per rotation.
+
+        A part is a chain of nodes, one per rotation (one if it has none), the
+        first also carrying the joint offset; the last node, n, is the world.
+        ``T``: the nodes' 4×4 transforms to their parent node at rest;
+        ``entries``: the flat entries of ``T`` that the pose sets (cos, cos, sin,
+        −sin of each rotation, the proportions' offsets, the root position);
+        ``steps``: the ancestor arrays that compose ``T`` by pointer jumping. The
+        ``*_at`` arrays index the composed (world) transforms, flattened: a
+        rotation twist's axis (a column of the frame before it) and joint, a
+        proportion twist's direction (a column of the parent part's frame), a
+        part's frame and joint.
+        """
+        chain, tparam, _ = self._chain
+        parent, first, last, rot, prop, k = [], [], [], [], [], 3
+        for i, p, _, props, dofs in chain:
+            first.append(len(parent))
+            for q, comp, coef in props:
+                prop.append((k, first[i], comp, q, coef))
                 k += 1
-            for p, axis, sign in dofs:
-                rot.append((p, axis, sign, k))
-                k += 1
-        rot = np.array(rot, dtype=np.float64).T
-        off = np.array(off, dtype=np.float64).reshape(-1, 3).T
-        return (rot[0].astype(int), rot[1].astype(int), rot[2], rot[3].astype(int),
-                off[0].astype(int), off[1].astype(int), off[2])
+            for j, (q, axis, sign) in enumerate(dofs):
+                rot.append((k + j, first[i] + j, first[i], axis, q, sign))
+            k += len(dofs)
+            parent += [last[p] if p >= 0 else -1] + list(range(first[i], first[i] + len(dofs) - 1))
+            last.append(len(parent) - 1)
+        n = len(parent)
+        parent = np.array(parent + [n])
+        parent[parent < 0] = n
+        steps, anc = [], parent
+        while (anc != n).any():
+            steps.append(anc)
+            anc = anc[anc]
+        T = np.tile(np.eye(4), (n + 1, 1, 1))
+        T[first, :3, 3] = [off for _, _, off, *_ in chain]
+        rslot, rnode, rjoint, a, rparam = np.array([r[:5] for r in rot]).T
+        b, c = (a + 1) % 3, (a + 2) % 3
+        qslot, qnode, qcomp, qparam = np.array([q[:4] for q in prop], dtype=int).reshape(-1, 4).T
+        col, pos = np.array([0, 4, 8]), np.array([3, 7, 11])   # a 4×4's rotation columns, translation
+        tw = np.zeros((len(tparam), 6))
+        tw[[0, 1, 2], [3, 4, 5]] = 1.0
+        return {
+            "T": T, "steps": steps, "tw": tw,
+            "entries": np.concatenate([16 * rnode + 5 * b, 16 * rnode + 5 * c, 16 * rnode + 4 * c + b,
+                                       16 * rnode + 4 * b + c, 16 * qnode + 4 * qcomp + 3, 16 * first[0] + pos]),
+            "rot_slot": rslot, "rot_param": rparam, "rot_sign": np.array([r[5] for r in rot], dtype=np.float64),
+            "prop_slot": qslot, "prop_param": qparam, "prop_coef": np.array([q[4] for q in prop], dtype=np.float64),
+            "axis_at": 16 * parent[rnode, None] + col + a[:, None], "joint_at": 16 * rjoint[:, None] + pos,
+            "direction_at": 16 * parent[qnode, None] + col + qcomp[:, None],
+            "frame_at": 16 * np.array(last)[:, None, None] + 4 * np.arange(3)[:, None] + np.arange(3),
+            "origin_at": 16 * np.array(first)[:, None] + pos,
+        }
 
     def kinematics(self, params) -> Kinematics:
         """Forward kinematics A(x_a, x_i) and the twist of every kinematic parameter.
@@ -293,51 +340,27 @@ class BodyModel:
         constant velocity. Stacking (ω, v0) per parameter gives all node
         Jacobians in one kernel (:func:`silpose.engine.projection.project_model`).
         A proportion shared by the left and right joints has one twist per side.
-        The elementary rotations and the twists are formed vectorised; only the
-        chain of 3×3 products runs in Python, one per rotational parameter.
+        Vectorised: every elementary rotation (the first of a part also moving
+        to its joint) is a node of the tree, and the nodes' 4×4 transforms
+        compose to the world by pointer jumping: one batched product per
+        halving of the depth (4 for the default body), no loop over parts.
         """
         x = np.asarray(params, dtype=np.float64)
-        chain, tparam, tpart = self._chain
-        r_param, r_axis, r_sign, r_slot, o_slot, o_comp, o_coef = self._twist_layout
-        angle = r_sign * x[r_param]
-        c, s = np.cos(angle), np.sin(angle)
-        rots = np.zeros((angle.size, 3, 3))
-        i1, i2 = np.array([1, 2, 0])[r_axis], np.array([2, 0, 1])[r_axis]
-        idx = np.arange(angle.size)
-        rots[idx, r_axis, r_axis] = 1.0
-        rots[idx, i1, i1] = c
-        rots[idx, i2, i2] = c
-        rots[idx, i1, i2] = -s
-        rots[idx, i2, i1] = s
-        n = len(chain)
-        Rw = np.empty((n, 3, 3))
-        ow = np.empty((n, 3))
-        before = np.empty((len(tparam), 3, 3))  # frame each twist's axis is taken in
-        origin = np.zeros((len(tparam), 3))     # joint each rotational twist turns about
-        j, k = 0, 3
-        for i, parent, offset, props, dofs in chain:
-            if parent < 0:
-                R, o = np.eye(3), x[:3].copy()
-            else:
-                R = Rw[parent]
-                off = offset.copy()
-                for p, comp, coef in props:
-                    off[comp] = coef * x[p]
-                    before[k] = R
-                    k += 1
-                o = ow[parent] + R @ off
-            for _ in dofs:
-                before[k], origin[k] = R, o
-                R = R @ rots[j]
-                j, k = j + 1, k + 1
-            Rw[i], ow[i] = R, o
-        tw = np.zeros((len(tparam), 6))
-        tw[[0, 1, 2], [3, 4, 5]] = 1.0
-        w = before[r_slot, :, r_axis] * r_sign[:, None]
-        tw[r_slot, :3] = w
-        tw[r_slot, 3:] = np.cross(origin[r_slot], w)
-        tw[o_slot, 3:] = before[o_slot, :, o_comp] * o_coef[:, None]
-        return Kinematics(Rw, ow, tw.T, tparam, tpart)
+        _, tparam, tpart = self._chain
+        L = self._fk_layout
+        theta = L["rot_sign"] * x.take(L["rot_param"])
+        c, s = np.cos(theta), np.sin(theta)
+        T = L["T"].copy()
+        T.put(L["entries"], np.concatenate([c, c, s, -s, L["prop_coef"] * x.take(L["prop_param"]), x[:3]]))
+        for anc in L["steps"]:
+            T = np.matmul(T.take(anc, 0), T)
+        w = T.take(L["axis_at"]) * L["rot_sign"][:, None]
+        o = T.take(L["joint_at"])
+        tw = L["tw"].copy()
+        tw[L["rot_slot"], :3] = w
+        tw[L["rot_slot"], 3:] = o.take(_NEXT, 1) * w.take(_PREV, 1) - o.take(_PREV, 1) * w.take(_NEXT, 1)
+        tw[L["prop_slot"], 3:] = T.take(L["direction_at"]) * L["prop_coef"][:, None]
+        return Kinematics(T.take(L["frame_at"]), T.take(L["origin_at"]), tw.T, tparam, tpart)
 
     @cached_property
     def ancestors(self) -> np.ndarray:
@@ -350,6 +373,22 @@ class BodyModel:
                 A[m, self.part_index[q]] = True
                 q = self.parts[self.part_index[q]].parent
         return A.astype(np.int32)
+
+    def articulation(self, columns) -> Articulation:
+        """Which twists of :meth:`kinematics` move which mesh nodes, into the Jacobian
+        columns of the parameters ``columns`` (:func:`~silpose.kernels.projection.articulation`).
+        Cached for the last few column sets."""
+        columns = np.asarray(columns, dtype=int)
+        key = columns.tobytes()
+        if key not in self._articulations:
+            if len(self._articulations) >= 8:
+                self._articulations.pop(next(iter(self._articulations)))
+            _, tparam, tpart = self._chain
+            column_of = np.full(len(self.param_names), -1)
+            column_of[columns] = np.arange(columns.size)
+            self._articulations[key] = articulation(self.vertex_part, tpart, self.ancestors,
+                                                    column_of[tparam], columns.size)
+        return self._articulations[key]
 
     def point_jacobians(self, kin: Kinematics, points, point_part, columns) -> np.ndarray:
         """(S, 3, K) ∂p/∂x of world points rigidly attached to parts, for parameter ``columns``.

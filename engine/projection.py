@@ -7,7 +7,8 @@ velocity ω × p + v0, so its image Jacobian column is
 
     C (ω × p + v0),
 
-for the nodes of the parameter's subtree. Shape
+for the nodes of the parameter's subtree (which twists move which nodes, into
+which column, is built once per column set: :meth:`BodyModel.articulation`). Shape
 parameters x_d, when estimated, move only their own part's nodes; their
 columns are central differences of the superquadric in the part frame, rotated
 to the world (cheap: one part's nodes per parameter).
@@ -52,19 +53,14 @@ def project_model(model: BodyModel, params, camera: Camera, *, columns=None,
     if not jacobian:
         p = camera.project(verts)
         return ModelProjection(verts, p.xy, p.depth, p.in_front, None, cols)
-    column_of = np.full(len(model.param_names), -1)
-    column_of[cols] = np.arange(cols.size)
-    tw = np.flatnonzero(column_of[kin.twist_param] >= 0)
     cam = (camera.fx, camera.fy, camera.cx, camera.cy, camera.R, camera.t)
-    xy, depth, J = project_articulated(
-        verts, *cam, point_group=model.vertex_part, twists=kin.twists[:, tw],
-        twist_group=kin.twist_part[tw], moves=model.ancestors,
-        twist_column=column_of[kin.twist_param[tw]], n_columns=cols.size, near=camera.near)
-    shape_cols = cols[(cols >= model.shape_slice.start) & (cols < model.shape_slice.stop)]
-    if shape_cols.size:
+    xy, depth, J = project_articulated(verts, *cam, articulation=model.articulation(cols), twists=kin.twists,
+                                       near=camera.near)
+    shape = np.flatnonzero((cols >= model.shape_slice.start) & (cols < model.shape_slice.stop))
+    if shape.size:
         C = camera.project(verts, jacobian=True).jacobian
-        for c in shape_cols:
-            J[:, :, column_of[c]] = _shape_column(model, x, kin, C, c)
+        for k in shape:
+            J[:, :, k] = _shape_column(model, x, kin, C, cols[k])
     return ModelProjection(verts, xy, depth, depth > camera.near, J, cols)
 
 

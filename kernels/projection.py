@@ -7,23 +7,24 @@ A point p of an articulated chain moved by a twist (ω, v0), i.e. with
 velocity ω × p + v0, has the image derivative C (ω × p + v0) with
 C = ∂r/∂p the 2×3 projection Jacobian (paper eq. 12–13 need these J_i).
 :func:`project_articulated` evaluates r_i and J_i for every point and every
-twist whose subtree holds the point, in one kernel parallel over points.
+twist whose subtree holds the point, in one kernel parallel over points; the
+twists that fill one column of one group's points are summed beforehand (the
+velocity is linear in them), so each Jacobian entry is written once. Which
+twists move which points (:func:`articulation`) is built once per point set.
 """
+
+from dataclasses import dataclass
 
 import numpy as np
 import taichi as ti
 
 from . import runtime
+from .arrays import F64, I32
 
-_f64_1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
-_f64_2 = ti.types.ndarray(dtype=ti.f64, ndim=2)
-_f64_3 = ti.types.ndarray(dtype=ti.f64, ndim=3)
-_i32_1 = ti.types.ndarray(dtype=ti.i32, ndim=1)
-_i32_2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
 
 
 @ti.func
-def _pinhole(X: _f64_2, n: ti.i32, cam: _f64_1, xy: _f64_2, depth: _f64_1):
+def _pinhole(X: F64[2], n: ti.i32, cam: F64[1], xy: F64[2], depth: F64[1]):
     """Project point n into xy/depth; return its 2×3 Jacobian (zero at or behind ``near``).
 
     ``cam`` packs R (row-major, 9), t (3), fx, fy, cx, cy and near (17 values):
@@ -49,7 +50,7 @@ def _pinhole(X: _f64_2, n: ti.i32, cam: _f64_1, xy: _f64_2, depth: _f64_1):
 
 
 @ti.kernel
-def _project(X: _f64_2, cam: _f64_1, want_jacobian: ti.i32, xy: _f64_2, depth: _f64_1, J: _f64_3):
+def _project(X: F64[2], cam: F64[1], want_jacobian: ti.i32, xy: F64[2], depth: F64[1], J: F64[3]):
     for n in range(X.shape[0]):
         C = _pinhole(X, n, cam, xy, depth)
         if want_jacobian != 0:
@@ -58,33 +59,78 @@ def _project(X: _f64_2, cam: _f64_1, want_jacobian: ti.i32, xy: _f64_2, depth: _
 
 
 @ti.kernel
-def _project_articulated(X: _f64_2, cam: _f64_1, point_group: _i32_1, twists: _f64_2,
-                         active: _i32_2, columns: _i32_1, xy: _f64_2, depth: _f64_1, J: _f64_3):
-    """``active[g]``: how many twists move group g, then their indices; ``columns``: each
-    twist's output column. Only a point's own twists are visited."""
+def _project_articulated(X: F64[2], coef: F64[1], point_group: I32[1], column: I32[2],
+                         xy: F64[2], depth: F64[1], J: F64[3]):
+    """``column[g]``: how many Jacobian columns group g's twists fill, then those columns;
+    ``coef``: the camera (17 values, see :func:`_pinhole`), then per group g and slot j
+    the summed twist (ω, v0) of the column ``column[g, 1 + j]``. A point visits only
+    its group's columns and writes each once; the rest of J stays zero."""
+    slots = column.shape[1] - 1
     for n in range(X.shape[0]):
-        C = _pinhole(X, n, cam, xy, depth)
+        C = _pinhole(X, n, coef, xy, depth)
         px, py, pz = X[n, 0], X[n, 1], X[n, 2]
         g = point_group[n]
-        for j in range(active[g, 0]):
-            k = active[g, j + 1]
-            wx, wy, wz = twists[0, k], twists[1, k], twists[2, k]
-            vx = wy * pz - wz * py + twists[3, k]
-            vy = wz * px - wx * pz + twists[4, k]
-            vz = wx * py - wy * px + twists[5, k]
-            col = columns[k]
+        for j in range(column[g, 0]):
+            col = column[g, 1 + j]
+            b = 17 + 6 * (g * slots + j)
+            wx, wy, wz = coef[b], coef[b + 1], coef[b + 2]
+            vx = wy * pz - wz * py + coef[b + 3]
+            vy = wz * px - wx * pz + coef[b + 4]
+            vz = wx * py - wy * px + coef[b + 5]
             for r in ti.static(range(2)):
-                J[n, r, col] += C[r, 0] * vx + C[r, 1] * vy + C[r, 2] * vz
+                J[n, r, col] = C[r, 0] * vx + C[r, 1] * vy + C[r, 2] * vz
 
 
-def _active(moves, twist_group) -> np.ndarray:
-    """(G, 1 + T) int32: per group, the number of twists that move it, then their indices."""
-    moving = np.asarray(moves)[:, np.asarray(twist_group)] != 0          # (G, T)
-    table = np.zeros((moving.shape[0], 1 + moving.shape[1]), np.int32)
-    table[:, 0] = moving.sum(1)
-    order = np.argsort(~moving, axis=1, kind="stable")                   # moving twists first
-    table[:, 1:] = order
-    return table
+@dataclass(frozen=True)
+class Articulation:
+    """Which twists move which points, into which Jacobian column (see :func:`articulation`)."""
+
+    point_group: np.ndarray  # (N,) int32
+    column: np.ndarray       # (G, 1 + A) int32: per group, how many columns its twists fill, then those (ascending)
+    twist: np.ndarray        # (G·A, D) int: per group and slot, the twists summed there; T pads (a zero twist)
+    n_twists: int            # T
+    n_columns: int           # K
+
+
+def articulation(point_group, twist_group, moves, twist_column=None, n_columns=None) -> Articulation:
+    """The static layout of :func:`project_articulated`: build it once per point and twist set.
+
+    Parameters
+    ----------
+    point_group : (N,) int
+        Group (body part) of each point.
+    twist_group : (T,) int
+        Group whose subtree each twist moves.
+    moves : (G, G) int
+        ``moves[g, h] != 0``: a twist of group h moves the points of group g.
+    twist_column, n_columns : optional
+        Output column of each twist (default ``arange(T)``; -1: none); twists
+        sharing a column add up (one parameter placing a left and a right joint).
+    """
+    group = np.asarray(twist_group, dtype=int)
+    nt = group.size
+    col = np.arange(nt) if twist_column is None else np.asarray(twist_column, dtype=int)
+    k = int(n_columns if n_columns is not None else (col.max() + 1 if nt else 0))
+    moving = np.asarray(moves)[:, group] != 0                          # (G, T)
+    pg = np.ascontiguousarray(point_group, dtype=np.int32)
+    if col.size and col.max() >= k:
+        raise ValueError(f"twist_column must be below n_columns = {k}")
+    if pg.size and (pg.min() < 0 or pg.max() >= moving.shape[0]):
+        raise ValueError(f"point_group must index the {moving.shape[0]} groups of moves")
+    used = np.flatnonzero(col >= 0)
+    fills = np.zeros((moving.shape[0], max(k, 1), nt), bool)           # [g, c, t]: t fills column c of g
+    fills[:, col[used], used] = moving[:, used]
+    filled = fills.any(2)
+    g, c = np.nonzero(filled)                                          # per group, ascending columns
+    slot = np.arange(g.size) - np.searchsorted(g, g)
+    column = np.zeros((moving.shape[0], 1 + max(slot.max(initial=0) + 1, 1)), np.int32)
+    column[:, 0] = filled.sum(1)
+    column[g, 1 + slot] = c
+    d = max(int(fills.sum(2).max(initial=0)), 1)
+    order = np.argsort(~fills[g, c], axis=1, kind="stable")[:, :d]     # the column's twists first
+    twist = np.full((moving.shape[0], column.shape[1] - 1, d), nt)
+    twist[g, slot] = np.where(np.arange(d) < fills[g, c].sum(1)[:, None], order, nt)
+    return Articulation(pg, column, twist.reshape(-1, d), nt, k)
 
 
 def _points(points) -> np.ndarray:
@@ -116,8 +162,7 @@ def pinhole_project(points, fx, fy, cx, cy, R, t, *, near=1e-3, jacobian=False):
     return xy, depth, (J if jacobian else None)
 
 
-def project_articulated(points, fx, fy, cx, cy, R, t, *, point_group, twists, twist_group, moves,
-                        twist_column=None, n_columns=None, near=1e-3):
+def project_articulated(points, fx, fy, cx, cy, R, t, *, articulation: Articulation, twists, near=1e-3):
     """Pinhole projection of articulated points and their parameter Jacobians.
 
     Parameters
@@ -126,34 +171,28 @@ def project_articulated(points, fx, fy, cx, cy, R, t, *, point_group, twists, tw
         World points p.
     fx, fy, cx, cy, R, t
         The camera (see :func:`pinhole_project`).
-    point_group : (N,) int
-        Group (body part) of each point.
+    articulation : Articulation
+        Which twists move which points, into which column (:func:`articulation`).
     twists : (6, T) float
         (ω, v0) of each twist.
-    twist_group : (T,) int
-        Group whose subtree each twist moves.
-    moves : (G, G) int
-        ``moves[g, h] != 0``: a twist of group h moves the points of group g.
-    twist_column, n_columns : optional
-        Output column of each twist (default ``arange(T)``); twists sharing a
-        column add up (one parameter placing a left and a right joint).
 
     Returns
     -------
     xy (N, 2), depth (N,), J (N, 2, K) with ``J[n, :, k] = ∂xy_n/∂θ_k``.
     """
     X = _points(points)
-    twists = np.ascontiguousarray(twists, dtype=np.float64)
-    n, nt = X.shape[0], twists.shape[1]
-    if twists.shape[0] != 6:
-        raise ValueError(f"twists must have shape (6, T), got {twists.shape}")
-    cols = np.arange(nt) if twist_column is None else np.asarray(twist_column)
-    k = int(n_columns if n_columns is not None else (cols.max() + 1 if nt else 0))
+    art = articulation
+    if X.shape[0] != art.point_group.shape[0]:
+        raise ValueError(f"points must have the articulation's {art.point_group.shape[0]} rows, got {X.shape[0]}")
+    twists = np.asarray(twists, dtype=np.float64)
+    if twists.shape != (6, art.n_twists):
+        raise ValueError(f"twists must have shape (6, {art.n_twists}), got {twists.shape}")
+    motion = np.zeros((art.n_twists + 1, 6))                            # row T: the zero twist
+    motion[:-1] = twists.T
+    coef = np.concatenate([_camera(fx, fy, cx, cy, R, t, near), motion.take(art.twist, 0).sum(1).ravel()])
+    n, k = X.shape[0], art.n_columns
     xy, depth, J = np.empty((n, 2)), np.empty(n), np.zeros((n, 2, max(k, 1)))
     if n:
         runtime.ensure()
-        _project_articulated(X, _camera(fx, fy, cx, cy, R, t, near),
-                             np.ascontiguousarray(point_group, dtype=np.int32), twists,
-                             _active(moves, twist_group), np.ascontiguousarray(cols, dtype=np.int32),
-                             xy, depth, J)
+        _project_articulated(X, coef, art.point_group, art.column, xy, depth, J)
     return xy, depth, J[:, :, :k]

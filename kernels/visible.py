@@ -16,21 +16,16 @@ import numpy as np
 import taichi as ti
 
 from . import runtime
+from .arrays import F32, F64, I32, U8
 from .checks import real_array, triangle_indices
 from .raster import Raster
 
 __all__ = ["Incidence", "Visibility", "incidence", "visible_area", "visible_nodes"]
 
-_u8_1 = ti.types.ndarray(dtype=ti.u8, ndim=1)
-_i32_1 = ti.types.ndarray(dtype=ti.i32, ndim=1)
-_i32_2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
-_f32_2 = ti.types.ndarray(dtype=ti.f32, ndim=2)
-_f64_1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
-_f64_2 = ti.types.ndarray(dtype=ti.f64, ndim=2)
 
 
 @ti.func
-def _node_visible(zbuf: _f32_2, xy: _f64_2, z: _f64_1, scale: ti.f32, near: ti.f64, n: ti.i32) -> ti.u8:
+def _node_visible(zbuf: F32[2], xy: F64[2], z: F64[1], scale: ti.f32, near: ti.f64, n: ti.i32) -> ti.u8:
     """The farthest z-buffer depth of node n's four surrounding pixel centres
     (outside the image: +inf) against its own depth; see :func:`visible_nodes`."""
     height, width = zbuf.shape[0], zbuf.shape[1]
@@ -51,15 +46,15 @@ def _node_visible(zbuf: _f32_2, xy: _f64_2, z: _f64_1, scale: ti.f32, near: ti.f
 
 
 @ti.kernel
-def _visible(zbuf: _f32_2, xy: _f64_2, z: _f64_1, scale: ti.f32, near: ti.f64, out: _u8_1):
+def _visible(zbuf: F32[2], xy: F64[2], z: F64[1], scale: ti.f32, near: ti.f64, out: U8[1]):
     for n in range(z.shape[0]):
         out[n] = _node_visible(zbuf, xy, z, scale, near, n)
 
 
 @ti.kernel
-def _visible_area(zbuf: _f32_2, xy: _f64_2, z: _f64_1, scale: ti.f32, near: ti.f64, tri: _i32_2,
-                  start: _i32_1, corner: _i32_2, node_vis: _u8_1, tri_vis: _u8_1,
-                  tri_area: _f64_1, grad: _f64_2):
+def _visible_area(zbuf: F32[2], xy: F64[2], z: F64[1], scale: ti.f32, near: ti.f64, tri: I32[2],
+                  start: I32[1], corner: I32[2], node_vis: U8[1], tri_vis: U8[1],
+                  tri_area: F64[1], grad: F64[2]):
     """Three passes, each parallel: nodes (visibility), triangles (V_t, signed area),
     nodes again (∂S/∂r_n gathered over the node's visible incident triangles)."""
     for n in range(z.shape[0]):

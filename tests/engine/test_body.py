@@ -5,6 +5,7 @@ import pytest
 
 from silpose.engine import BodyModel, Camera, project_model
 from silpose.engine import superquadric as sq
+from silpose.engine.body import ROOT_DOFS
 
 
 @pytest.fixture(scope="module")
@@ -108,6 +109,63 @@ def test_analytic_jacobians_match_central_differences(model, seed):
             continue
         rel = np.abs(J[:, :, k] - num).max() / scale
         assert rel < 1e-4, (model.param_names[c], rel)
+
+
+def _kinematics_ref(model, x):
+    """Part frames and twists part by part, parents first, one rotation at a time."""
+    def rotation(axis, angle):
+        b, c = (axis + 1) % 3, (axis + 2) % 3
+        R = np.eye(3)
+        R[b, b] = R[c, c] = np.cos(angle)
+        R[c, b], R[b, c] = np.sin(angle), -np.sin(angle)
+        return R
+
+    frames, joints, twists = [], [], [np.r_[0, 0, 0, e] for e in np.eye(3)]
+    for part in model.parts:
+        if part.parent is None:
+            R, o, dofs = np.eye(3), x[:3], ROOT_DOFS[3:]
+        else:
+            p = model.part_index[part.parent]
+            R, offset, dofs = frames[p], np.array(part.offset, dtype=float), part.dofs
+            for name, comp, coef in part.proportions:
+                offset[comp] = coef * x[model.index[name]]
+                twists.append(np.r_[0, 0, 0, coef * R[:, comp]])
+            o = joints[p] + R @ offset
+        for d in dofs:
+            w = d.sign * R[:, d.axis]
+            twists.append(np.r_[w, np.cross(o, w)])
+            R = R @ rotation(d.axis, d.sign * x[model.index[d.name]])
+        frames.append(R)
+        joints.append(o)
+    return np.array(frames), np.array(joints), np.array(twists).T
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_kinematics_match_a_part_by_part_chain(model, seed):
+    rng = np.random.default_rng(seed)
+    x = random_pose(model, rng)
+    lo, hi = model.limits
+    props = model.proportion_slice
+    x[props] = rng.uniform(lo[props], hi[props])
+    kin = model.kinematics(x)
+    R, o, tw = _kinematics_ref(model, x)
+    np.testing.assert_allclose(kin.rotation, R, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(kin.origin, o, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(kin.twists, tw, rtol=0, atol=1e-12)
+    assert kin.twists.shape == (6, len(kin.twist_param)) == (6, len(kin.twist_part))
+
+
+def test_jacobian_column_subsets_agree(model):
+    """Any set of columns, in any order, first or again (cached), gives the same columns."""
+    x = random_pose(model, np.random.default_rng(5))
+    cam = Camera.look_at((0.4, 1.3, 4.5), (0, 0.9, 0), width=640, height=480)
+    every = np.r_[np.flatnonzero(model.estimated), np.arange(model.proportion_slice.start, model.proportion_slice.stop)]
+    J = project_model(model, x, cam, columns=every).jacobian
+    subsets = [[model.index[n] for n in ("hip_x", "l_elbow", "root_tx", "clavicle_y")], [model.index["root_ry"]],
+               every[::-1]]
+    for cols in subsets + subsets:
+        sub = project_model(model, x, cam, columns=cols).jacobian
+        np.testing.assert_allclose(sub, J[:, :, [list(every).index(c) for c in cols]], rtol=1e-12, atol=1e-12)
 
 
 def test_pose_json_roundtrip(model, tmp_path):

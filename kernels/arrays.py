@@ -1,0 +1,12 @@
+"""Annotations of the ndarray arguments the kernels share: ``F64[2]`` is a 2-D float64 array."""
+
+import taichi as ti
+
+__all__ = ["F32", "F64", "I32", "U8"]
+
+
+def _by_ndim(dtype) -> dict:
+    return {ndim: ti.types.ndarray(dtype=dtype, ndim=ndim) for ndim in (1, 2, 3)}
+
+
+F32, F64, I32, U8 = _by_ndim(ti.f32), _by_ndim(ti.f64), _by_ndim(ti.i32), _by_ndim(ti.u8)
