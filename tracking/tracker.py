@@ -17,9 +17,7 @@ processing. :class:`Tracker` supplies both around
    frames, and *recover* by restarting from a few perturbed predictions and
    from the last good pose; the best wins (``recovered`` when a restart won),
    and a frame that still fails is logged ``failed``. A weak but not failed
-   fit (IoU below ``retry_iou``) tries the same restarts, and after
-   ``redetect_after`` weak frames in a row the automatic start too (a track
-   drifting off, not yet failed: the better fit wins);
+   fit (IoU below ``retry_iou``) tries the same restarts;
 5. with no track yet (the first frame, after the person left, after
    ``reinit_after`` failures in a row) *start* automatically: an upright body
    stood where the silhouette's box meets the floor, fitted at several
@@ -83,8 +81,6 @@ class TrackerConfig:
     restart_sigma_deg: float = 10.0         #: their spread in the joint angles
     restart_sigma_m: float = 0.05           #: and in the root translation
     reinit_after: int = 3                   #: failures in a row before a fresh start
-    redetect_after: int = 3                 #: weak frames in a row (below retry_iou) before the automatic
-                                            #: start is tried beside the track (the better fit wins)
     start_headings_deg: tuple = tuple(range(-150, 181, 30))
     seed: int = 0                           #: of the restarts' perturbations
     velocity: float = 0.5                   #: damping of the constant-velocity prediction
@@ -143,7 +139,6 @@ class Tracker:
         self.good: deque[tuple[int, np.ndarray]] = deque(maxlen=2)   # (index, params) of the last good fits
         self.energies: deque[float] = deque(maxlen=config.energy_window)
         self.failures_in_a_row = 0
-        self.weak_in_a_row = 0
         self._fitted = False
         self._rest = model.rest_pose()
         self._height = float(np.ptp(model.mesh(self._rest).vertices[:, 1]))
@@ -193,10 +188,6 @@ class Tracker:
                 best = max([first] + [self._fit(target, s, fits, reference=prediction)
                                       for s in starts], key=_iou_key)
                 restarts = len(starts)
-            self.weak_in_a_row = self.weak_in_a_row + 1 if best.iou < self.config.retry_iou else 0
-            if self.weak_in_a_row >= self.config.redetect_after:   # drifting: look again from scratch
-                best = max([best, self.start(target, fits)], key=_iou_key)
-                self.weak_in_a_row = 0
             recovered = best is not first
         else:
             mode = "start"
@@ -226,7 +217,7 @@ class Tracker:
         """Forget the track: the next frame with a person starts afresh."""
         self.good.clear()
         self.energies.clear()
-        self.failures_in_a_row = self.weak_in_a_row = 0
+        self.failures_in_a_row = 0
 
     # ------------------------------------------------------------------ pieces
     def predict(self, index: int) -> np.ndarray:

@@ -95,20 +95,6 @@ def test_failure_detection():
     assert tr.failed(fit(0.9, energy=4.5)) and not tr.failed(fit(0.9, energy=3.0))
 
 
-def test_weak_frames_in_a_row_look_again_from_scratch(monkeypatch):
-    """After redetect_after weak (not failed) frames in a row the automatic start is tried
-    beside the track, and the better fit is kept."""
-    demo = DemoSource(frames=5)
-    tr = Tracker(MODEL, demo.camera, SilhouetteExtractor(np.asarray(demo.background)), config=TrackerConfig())
-    weak, fresh, starts = fit(0.85), fit(0.93), []
-    monkeypatch.setattr(tr, "_fit", lambda target, init, fits, iterations=None, reference=None: weak)
-    monkeypatch.setattr(tr, "start", lambda target, fits: starts.append(1) or (fresh if len(starts) > 1 else weak))
-    steps = [tr.step(f.index, f.image) for f in demo]
-    assert [s.mode for s in steps] == ["start"] + ["track"] * 4
-    assert len(starts) == 2 and steps[3].result is fresh and steps[3].status == "recovered"
-    assert steps[4].result is weak and tr.weak_in_a_row == 1      # counting again from the fresh start
-
-
 def test_automatic_start_stands_the_body_where_the_silhouette_meets_the_floor():
     demo = DemoSource(frames=1)
     tr = Tracker(MODEL, demo.camera, SilhouetteExtractor(demo.background))
