@@ -3,7 +3,8 @@
 One :func:`~silpose.tracking.tracker.track` run over the demo (30 frames, 5
 in quick mode) with every channel logged: the wall-clock time per tracked
 frame (:attr:`Summary.frame_ms`, from the frame in hand to its record queued
-in the log; the first frame, the automatic start, is reported apart) and,
+in the log; the first frame, the automatic start, is reported apart; its fps
+is frames over their summed time, restarts included) and,
 from the run log, per stage, with the run's accuracy against the demo's
 truth. Stage "log" builds the frame's record (the 3D scene, the overlay, the
 errors against the truth); "write" is the rest of the frame's wall-clock time,
@@ -40,7 +41,7 @@ def bench_track(quick: bool) -> list[Row]:
     size = f"demo {n} frames 640x480"
     tracked = [i for i, f in enumerate(fits) if f["mode"] == "track"] or [0]
     frame = [summary.frame_ms[i] for i in tracked]
-    accuracy = {"fps_tracked": round(1e3 / statistics.median(frame), 2), "fps_run": round(summary.fps, 3),
+    accuracy = {"fps_tracked": round(1e3 * len(frame) / sum(frame), 2), "fps_run": round(summary.fps, 3),
                 "mean_iou": summary.mean_iou, "joint_2d_px": summary.joint_2d_px,
                 "joint_3d_mm": summary.joint_3d_mm, "joint_angle_deg": summary.joint_angle_deg}
     rows = [_row("frame (tracked)", size, frame, accuracy=accuracy,
