@@ -12,6 +12,7 @@ Conventions: pixel centres at integer coordinates, ``x`` = column, ``y`` = row
 
 import sys
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import taichi as ti
@@ -38,7 +39,7 @@ class Raster:
     depth: np.ndarray
     triangle_id: np.ndarray
 
-    @property
+    @cached_property
     def mask(self) -> np.ndarray:
         """bool (H, W): pixels covered by at least one triangle (the model silhouette)."""
         return self.triangle_id >= 0
