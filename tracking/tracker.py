@@ -539,7 +539,8 @@ def track(source, output, *, frames: int | None = None, start: int = 0, init=Non
                     rec.parts, rec.joints = scene(model, step.params)
                     if with_images:
                         rec.overlay = draw_overlay(frame.image, model, step.params, camera,
-                                                   silhouette=step.silhouette, mask=step.result.masks[0])
+                                                   silhouette=step.silhouette,
+                                                   mask=step.result.masks[0] if step.result.masks else None)
                 if truth is not None:
                     x_true, j_true = truth(frame.index), source.truth_joints(frame.index)
                     rec.ground_truth = {"index": frame.index, "param_names": model.param_names,
