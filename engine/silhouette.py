@@ -19,6 +19,8 @@ from typing import Iterable, Literal
 import cv2
 import numpy as np
 
+from silpose.kernels.checks import bool_mask
+
 BackgroundModel = Literal["median", "mog2", "knn"]
 
 
@@ -392,10 +394,7 @@ def _check_image(image, name: str) -> None:
 
 
 def _check_mask(mask, name: str) -> np.ndarray:
-    mask = np.asarray(mask)
-    if mask.ndim != 2 or mask.dtype != bool:
-        raise ValueError(f"{name} must be a bool (H, W) array, got {mask.dtype} {mask.shape}")
-    return np.ascontiguousarray(mask)
+    return np.ascontiguousarray(bool_mask(np.asarray(mask), name))
 
 
 def _check_roi(roi) -> tuple[int, int, int, int]:

@@ -6,12 +6,14 @@ __all__ = ["real_array", "bool_mask", "triangle_indices"]
 
 
 def real_array(x, name: str, shape: tuple, *, dtype=np.float64, finite: bool = True) -> np.ndarray:
-    """``x`` as a contiguous ``dtype`` array of ``shape`` (``None``: any size), or ValueError.
+    """``x`` as a contiguous ``dtype`` array of ``shape``, or ValueError.
+
+    An axis given as ``None`` or a name (``"N"``, shown in the message) may have any size.
 
     Real (integer or floating) input only; with ``finite``, no NaN or infinity.
     """
     x = np.asarray(x)
-    if x.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, x.shape)):
+    if x.ndim != len(shape) or any(isinstance(s, int) and s != d for s, d in zip(shape, x.shape)):
         want = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
         raise ValueError(f"{name} must have shape {want}, got {x.shape}")
     if not (np.issubdtype(x.dtype, np.floating) or np.issubdtype(x.dtype, np.integer)):

@@ -20,6 +20,7 @@ import taichi as ti
 
 from . import runtime
 from .arrays import F64, I32
+from .checks import real_array
 
 
 
@@ -133,13 +134,6 @@ def articulation(point_group, twist_group, moves, twist_column=None, n_columns=N
     return Articulation(pg, column, twist.reshape(-1, d), nt, k)
 
 
-def _points(points) -> np.ndarray:
-    X = np.ascontiguousarray(points, dtype=np.float64)
-    if X.ndim != 2 or X.shape[1] != 3:
-        raise ValueError(f"points must have shape (N, 3), got {X.shape}")
-    return X
-
-
 def _camera(fx, fy, cx, cy, R, t, near) -> np.ndarray:
     return np.concatenate([np.asarray(R, np.float64).ravel(), np.asarray(t, np.float64).ravel(),
                            [fx, fy, cx, cy, near]])
@@ -152,7 +146,7 @@ def pinhole_project(points, fx, fy, cx, cy, R, t, *, near=1e-3, jacobian=False):
     (what near-plane clipping in the rasterizer needs); ``xy`` is NaN only
     where ``z == 0``. Jacobian rows are 0 for points at or behind ``near``.
     """
-    X = _points(points)
+    X = real_array(points, "points", ("N", 3), finite=False)
     n = X.shape[0]
     xy, depth = np.empty((n, 2)), np.empty(n)
     J = np.zeros((n, 2, 3) if jacobian else (1, 2, 3))
@@ -180,7 +174,7 @@ def project_articulated(points, fx, fy, cx, cy, R, t, *, articulation: Articulat
     -------
     xy (N, 2), depth (N,), J (N, 2, K) with ``J[n, :, k] = ∂xy_n/∂θ_k``.
     """
-    X = _points(points)
+    X = real_array(points, "points", ("N", 3), finite=False)
     art = articulation
     if X.shape[0] != art.point_group.shape[0]:
         raise ValueError(f"points must have the articulation's {art.point_group.shape[0]} rows, got {X.shape[0]}")
