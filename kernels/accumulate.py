@@ -16,6 +16,7 @@ import numpy as np
 import taichi as ti
 
 from . import runtime
+from .arrays import F64
 from .checks import real_array
 
 __all__ = ["BLOCKS", "accumulate", "gauss_newton"]
@@ -28,10 +29,10 @@ _V4 = ti.types.vector(4, ti.f64)
 
 
 @ti.kernel
-def _weigh(J: ti.types.ndarray(dtype=ti.f64, ndim=3), v: ti.types.ndarray(dtype=ti.f64, ndim=2),
-           M: ti.types.ndarray(dtype=ti.f64, ndim=3), w: ti.types.ndarray(dtype=ti.f64, ndim=1),
+def _weigh(J: F64[3], v: F64[2],
+           M: F64[3], w: F64[1],
            rows: ti.template(), copy: ti.i32,
-           A: ti.types.ndarray(dtype=ti.f64, ndim=2), U: ti.types.ndarray(dtype=ti.f64, ndim=2)):
+           A: F64[2], U: F64[2]):
     """Row r = i rows + k (node i, row k): A = J_i, U = [w_i M_i J_i | w_i v_i | 0], padded.
 
     ``copy = 0`` when A is J itself (P a multiple of 4)."""
@@ -57,7 +58,7 @@ def _weigh(J: ti.types.ndarray(dtype=ti.f64, ndim=3), v: ti.types.ndarray(dtype=
 
 @ti.kernel
 def _tiles(A: ti.types.ndarray(dtype=_V4, ndim=2), U: ti.types.ndarray(dtype=_V4, ndim=2),
-           rows: ti.i32, symmetric: ti.i32, H: ti.types.ndarray(dtype=ti.f64, ndim=3)):
+           rows: ti.i32, symmetric: ti.i32, H: F64[3]):
     """Partial of block b, 4x4 tile (cp, cq) of [H | g]: parallel over (b, cp, cq),
     serial over the block's rows in order, 16 register accumulators."""
     n = A.shape[0] // rows

@@ -58,6 +58,7 @@ import numpy as np
 import taichi as ti
 
 from . import runtime
+from .arrays import F32, I32, U8
 from .checks import bool_mask
 
 _F32_MAX = float(np.finfo(np.float32).max)
@@ -66,15 +67,15 @@ _DJ = (-1, 0, 1, -1, 1, -1, 0, 1)
 
 
 @ti.kernel
-def _march_kernel(value: ti.types.ndarray(dtype=ti.f32, ndim=1),
-                  base: ti.types.ndarray(dtype=ti.f32, ndim=1),
-                  oy: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                  ox: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                  nearest: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                  frozen: ti.types.ndarray(dtype=ti.u8, ndim=1),
-                  seeds: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                  head: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                  pool: ti.types.ndarray(dtype=ti.i32, ndim=1),
+def _march_kernel(value: F32[1],
+                  base: F32[1],
+                  oy: I32[1],
+                  ox: I32[1],
+                  nearest: I32[1],
+                  frozen: U8[1],
+                  seeds: I32[1],
+                  head: I32[1],
+                  pool: I32[1],
                   width: ti.i32, vmin: ti.f32, inv_bucket: ti.f32, stop: ti.f32):
     """Serial march on a padded, flattened image (border pixels frozen as sentinels).
 
@@ -124,13 +125,13 @@ def _march_kernel(value: ti.types.ndarray(dtype=ti.f32, ndim=1),
 
 
 @ti.kernel
-def _collapse_kernel(nearest: ti.types.ndarray(dtype=ti.i32, ndim=2),
-                     region: ti.types.ndarray(dtype=ti.u8, ndim=2),
-                     u: ti.types.ndarray(dtype=ti.f32, ndim=1),
-                     contour: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                     perimeter: ti.types.ndarray(dtype=ti.f32, ndim=1),
+def _collapse_kernel(nearest: I32[2],
+                     region: U8[2],
+                     u: F32[1],
+                     contour: I32[1],
+                     perimeter: F32[1],
                      total: ti.f32,
-                     out: ti.types.ndarray(dtype=ti.f32, ndim=2)):
+                     out: F32[2]):
     H, W = nearest.shape[0], nearest.shape[1]
     for i, j in ti.ndrange(H, W):
         best = 0.0

@@ -18,6 +18,7 @@ import numpy as np
 import taichi as ti
 
 from . import runtime
+from .arrays import F32, I32, I64
 from .checks import real_array, triangle_indices
 
 __all__ = ["Raster", "rasterize", "triangle_pixel_area", "signed_area"]
@@ -122,9 +123,9 @@ def _cut(xa: ti.f32, ya: ti.f32, za: ti.f32, xb: ti.f32, yb: ti.f32, zb: ti.f32,
 
 
 @ti.kernel
-def _raster(xy: ti.types.ndarray(dtype=ti.f32, ndim=2), z: ti.types.ndarray(dtype=ti.f32, ndim=1),
-            tri: ti.types.ndarray(dtype=ti.i32, ndim=2), near: ti.f32, cull: ti.f32,
-            keys: ti.types.ndarray(dtype=ti.i64, ndim=2)):
+def _raster(xy: F32[2], z: F32[1],
+            tri: I32[2], near: ti.f32, cull: ti.f32,
+            keys: I64[2]):
     height, width = keys.shape[0], keys.shape[1]
     for t in range(tri.shape[0]):
         i0, i1, i2 = tri[t, 0], tri[t, 1], tri[t, 2]

@@ -10,6 +10,7 @@ import numpy as np
 import taichi as ti
 
 from . import runtime
+from .arrays import F32, F64
 from .checks import real_array
 
 __all__ = ["sample_field"]
@@ -27,9 +28,9 @@ def _keys(t: ti.f64):
 
 
 @ti.kernel
-def _sample(field: ti.types.ndarray(dtype=ti.f32, ndim=2), pts: ti.types.ndarray(dtype=ti.f64, ndim=2),
-            val: ti.types.ndarray(dtype=ti.f64, ndim=1), grad: ti.types.ndarray(dtype=ti.f64, ndim=2),
-            hess: ti.types.ndarray(dtype=ti.f64, ndim=3)):
+def _sample(field: F32[2], pts: F64[2],
+            val: F64[1], grad: F64[2],
+            hess: F64[3]):
     height, width = field.shape[0], field.shape[1]
     for n in range(pts.shape[0]):
         px, py = pts[n, 0], pts[n, 1]
