@@ -166,9 +166,6 @@ class BodyModel:
         """The default 17-part body; ``rings × segments + 2`` nodes per part (6,154 by default)."""
         return cls(_default_parts(), rings, segments)
 
-    def with_resolution(self, rings: int, segments: int) -> "BodyModel":
-        return BodyModel(self.parts, rings, segments, self.estimated.copy())
-
     # ------------------------------------------------------------------ parameter layout
     @cached_property
     def joint_mask(self) -> np.ndarray:

@@ -148,14 +148,6 @@ class ModelView:
     def J(self) -> np.ndarray:
         return self.projection.jacobian
 
-    @property
-    def node_visible(self) -> np.ndarray:
-        return self.visibility.nodes
-
-    @property
-    def triangle_visible(self) -> np.ndarray:
-        return self.visibility.triangles
-
 
 def view_model(model: BodyModel, params, camera: Camera, columns=None, kinematics=None) -> ModelView:
     """Project, rasterise and find what is visible (paper 4.1: frame and z buffers)."""
@@ -184,7 +176,7 @@ def area_gradient(view: ModelView) -> np.ndarray:
 
 def area_second_order(view: ModelView) -> np.ndarray:
     """Σ_t ∂²S_t/∂x² of eq. 8 (through the J_i only; the shoelace is bilinear in x and y)."""
-    tris = view.triangles[view.triangle_visible]
+    tris = view.triangles[view.visibility.triangles]
     Jt = view.J[tris]                                          # (T, 3, 2, K)
     Jx, Jy = Jt[:, :, 0], Jt[:, :, 1]
     Cy = np.roll(Jy, -1, 1) - np.roll(Jy, -2, 1)

@@ -62,10 +62,10 @@ def test_area_gradient_matches_eq2_where_visibility_is_fixed(scene):
     cols = np.flatnonzero(model.estimated)
     view = lk.view_model(model, x, cam, cols)
     term = lk.area(view, obs, 0.05, measure="triangles")
-    visible = view.triangle_visible
+    visible = view.visibility.triangles
 
     def same(y):
-        return np.array_equal(lk.view_model(model, y, cam, cols).triangle_visible, visible)
+        return np.array_equal(lk.view_model(model, y, cam, cols).visibility.triangles, visible)
 
     n = _fd_check(model, cam, obs, x,
                   lambda y: lk.area(lk.view_model(model, y, cam, cols), obs, 0.05, measure="triangles").energy,
