@@ -37,11 +37,11 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from silpose.kernels import (Raster, Visibility, accumulate, distance_transform, gauss_newton,
-                             sample_field, visible_area)
+from silpose.kernels import Raster, Visibility, accumulate, distance_transform, sample_field, visible_area
 
 from .body import BodyModel
 from .camera import Camera
+from .jacobian import NodeJacobian
 from .projection import ModelProjection, project_model
 from .render import rasterize_nodes
 
@@ -145,7 +145,7 @@ class ModelView:
         self.n_columns = self.projection.columns.size
 
     @property
-    def J(self) -> np.ndarray:
+    def J(self) -> NodeJacobian:
         return self.projection.jacobian
 
 
@@ -170,14 +170,13 @@ def model_area(view: ModelView) -> float:
 
 def area_gradient(view: ModelView) -> np.ndarray:
     """dS_a/dx, eq. 5–6: Σ_i (∂S_a/∂r_i) J_i, the shoelace derivative through every node's J_i."""
-    J = view.J
-    return FRONT * (view.visibility.gradient.ravel() @ J.reshape(-1, J.shape[2]))
+    return FRONT * view.J.vjp(view.visibility.gradient)
 
 
 def area_second_order(view: ModelView) -> np.ndarray:
     """Σ_t ∂²S_t/∂x² of eq. 8 (through the J_i only; the shoelace is bilinear in x and y)."""
     tris = view.triangles[view.visibility.triangles]
-    Jt = view.J[tris]                                          # (T, 3, 2, K)
+    Jt = view.J.dense[tris]                                    # (T, 3, 2, K)
     Jx, Jy = Jt[:, :, 0], Jt[:, :, 1]
     Cy = np.roll(Jy, -1, 1) - np.roll(Jy, -2, 1)
     k = view.n_columns
@@ -256,7 +255,7 @@ def _squared(view: ModelView, field: Field, sigma: float) -> Term:
         return Term.zero(view.n_columns)
     nodes, value, grad, _, w0 = sampled
     w = _scale(sigma) * w0
-    g, H = gauss_newton(np.einsum("nrk,nr->nk", view.J[nodes], grad), value)
+    g, H = view.J.normal_equations(nodes, grad, value)
     return Term(w * float((value**2).sum()), 2 * w * g, 2 * w * H)
 
 
@@ -282,7 +281,7 @@ def attraction(view: ModelView, obs: Observation, sigma: float, *, power: int = 
         return Term.zero(view.n_columns)
     nodes, value, grad, hess, w0 = sampled
     w = _scale(sigma) * w0
-    g, H = accumulate(view.J[nodes], grad, _psd(hess))
+    g, H = accumulate(view.J.dense[nodes], grad, _psd(hess))
     return Term(w * float(value.sum()), w * g, w * H)
 
 
@@ -312,7 +311,8 @@ def explanation(view: ModelView, obs: Observation, sigma: float, *, max_pixels: 
     tree = cKDTree(view.projection.xy[nodes], balanced_tree=False, compact_nodes=False)  # faster to build
     node = nodes[tree.query(missed)[1]]
     r = view.projection.xy[node] - missed                         # (M, 2) residual vectors
-    g, H = gauss_newton(view.J[node].reshape(-1, k), r.ravel())  # two rows (x, y) per pixel
+    g, H = view.J.normal_equations(np.repeat(node, 2), np.tile(np.eye(2), (node.size, 1)),
+                                   r.ravel())                  # two rows (x, y) per pixel
     w = _scale(sigma) * stride / obs.area
     return Term(w * float((r**2).sum()), 2 * w * g, 2 * w * H)
 

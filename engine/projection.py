@@ -1,17 +1,19 @@
 """Image points r_i(x) of every mesh node and their Jacobians J_i = ∂r_i/∂x (paper 2.2, eq. 12–13).
 
-All node Jacobians come from one data-parallel kernel
-(:func:`silpose.kernels.projection.project_articulated`): a node p with camera
-Jacobian C = ∂r/∂p (2×3) moves under the twist (ω, v0) of a parameter with
-velocity ω × p + v0, so its image Jacobian column is
+A node p with camera Jacobian C = ∂r/∂p (2×3) moves under the twist (ω, v0)
+of a parameter with velocity ω × p + v0, so its image Jacobian column is
 
     C (ω × p + v0),
 
 for the nodes of the parameter's subtree (which twists move which nodes, into
-which column, is built once per column set: :meth:`BodyModel.articulation`). Shape
-parameters x_d, when estimated, move only their own part's nodes; their
-columns are central differences of the superquadric in the part frame, rotated
-to the world (cheap: one part's nodes per parameter).
+which column, is built once per column set: :meth:`BodyModel.articulation`).
+The fit keeps this product as factors (C per node, the twists per part:
+:class:`~silpose.engine.jacobian.NodeJacobian`); the explicit (N, 2, K) array
+comes from one data-parallel kernel
+(:func:`silpose.kernels.projection.project_articulated`). Shape parameters
+x_d, when estimated, move only their own part's nodes; their columns are
+central differences of the superquadric in the part frame, rotated to the
+world (cheap: one part's nodes per parameter).
 """
 
 from __future__ import annotations
@@ -22,9 +24,10 @@ import numpy as np
 
 from silpose.kernels.projection import project_articulated
 
+from . import superquadric as sq
 from .body import BodyModel, Kinematics
 from .camera import Camera
-from . import superquadric as sq
+from .jacobian import NodeJacobian, twist_matrix
 
 
 @dataclass(frozen=True)
@@ -35,33 +38,54 @@ class ModelProjection:
     xy: np.ndarray         # (N, 2) image points r_i(x), pixels
     depth: np.ndarray      # (N,) camera depth
     in_front: np.ndarray   # (N,) bool
-    jacobian: np.ndarray | None  # (N, 2, K) ∂r_i/∂x for the ``columns``
+    jacobian: NodeJacobian | None  # ∂r_i/∂x for the ``columns``
     columns: np.ndarray    # (K,) parameter indices of the Jacobian's columns
 
 
-def project_model(model: BodyModel, params, camera: Camera, *, columns=None,
-                  jacobian: bool = True, kinematics: Kinematics | None = None) -> ModelProjection:
+def project_model(model: BodyModel, params, camera: Camera, *, columns=None, jacobian: bool = True,
+                  dense: bool = False, kinematics: Kinematics | None = None) -> ModelProjection:
     """Project all nodes and, if asked, their analytic Jacobians for ``columns``.
 
     ``columns`` are parameter indices (default: ``model.estimated``);
     ``kinematics`` may pass ``model.kinematics(params)`` when the caller has it.
+    The Jacobian comes as factors (:class:`~silpose.engine.jacobian.NodeJacobian`);
+    ``dense`` also forms the (N, 2, K) array at once, in the same kernel launch
+    (otherwise ``jacobian.dense`` forms it when first asked).
     """
     x = model.check(params)
     cols = np.flatnonzero(model.estimated) if columns is None else np.asarray(columns, dtype=int)
     kin = kinematics or model.kinematics(x)
     verts = model.mesh(x, kin).vertices
+    cam = (camera.fx, camera.fy, camera.cx, camera.cy, camera.R, camera.t)
+    art = model.articulation(cols)
+
+    def articulated():
+        return project_articulated(verts, *cam, articulation=art, twists=kin.twists, near=camera.near)
+
     if not jacobian:
         p = camera.project(verts)
         return ModelProjection(verts, p.xy, p.depth, p.in_front, None, cols)
-    cam = (camera.fx, camera.fy, camera.cx, camera.cy, camera.R, camera.t)
-    xy, depth, J = project_articulated(verts, *cam, articulation=model.articulation(cols), twists=kin.twists,
-                                       near=camera.near)
+    if dense:
+        xy, depth, C, J = articulated()
+    else:
+        p = camera.project(verts, jacobian=True)
+        xy, depth, C, J = p.xy, p.depth, p.jacobian, None
     shape = np.flatnonzero((cols >= model.shape_slice.start) & (cols < model.shape_slice.stop))
+    extra = None
     if shape.size:
-        C = camera.project(verts, jacobian=True).jacobian
+        extra = np.zeros((model.n_nodes, 2, cols.size))
         for k in shape:
-            J[:, :, k] = _shape_column(model, x, kin, C, cols[k])
-    return ModelProjection(verts, xy, depth, depth > camera.near, J, cols)
+            extra[:, :, k] = _shape_column(model, x, kin, C, cols[k])
+
+    def dense_jacobian():
+        full = articulated()[3] if J is None else J
+        return full if extra is None else full + extra
+
+    factors = NodeJacobian(verts, C, model.vertex_part, lambda: twist_matrix(art, kin.twists), extra=extra,
+                           dense=dense_jacobian)
+    if J is not None:
+        factors.dense  # noqa: B018  (formed now, in the same launch)
+    return ModelProjection(verts, xy, depth, depth > camera.near, factors, cols)
 
 
 def _shape_column(model, x, kin, C, c) -> np.ndarray:

@@ -2,7 +2,7 @@
 
 from . import runtime
 from .fmm import March, border, collapse, distance_transform, inward_distance, march
-from .accumulate import accumulate, gauss_newton
+from .accumulate import accumulate, gauss_newton, wrench_blocks
 from .raster import Raster, rasterize, signed_area, triangle_pixel_area
 from .visible import Incidence, Visibility, incidence, visible_area, visible_nodes
 from .sample import sample_field
@@ -10,4 +10,4 @@ from .sample import sample_field
 __all__ = ["runtime", "March", "border", "collapse", "distance_transform", "inward_distance", "march",
            "Raster", "rasterize", "signed_area", "triangle_pixel_area",
            "Incidence", "Visibility", "incidence", "visible_area", "visible_nodes", "accumulate", "gauss_newton",
-           "sample_field"]
+           "wrench_blocks", "sample_field"]

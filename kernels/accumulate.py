@@ -10,16 +10,23 @@ For the attraction term ``v_i = dD/dr`` and ``M_i = d2D/dr2`` (or
 ``grad D grad D^T`` for a Gauss-Newton approximation) at ``r_i(x)``.
 :func:`accumulate` is that sum as a blocked Taichi reduction;
 :func:`gauss_newton`, the one-row-per-residual case, is a dense BLAS product.
+
+For an articulated body the J_i need not be formed: a node p of a rigid part
+has ``J_i = C_i [-[p]x  I] T`` with C_i the camera's 2 x 3 Jacobian and T the
+part's twists, so a row ``b^T J_i`` is ``s^T T`` with the wrench
+``s = (p x c, c)``, ``c = C_i^T b``. :func:`wrench_blocks` sums ``r s`` and
+``s s^T`` per part (6 and 6 x 6 blocks), one Taichi thread per part; the
+caller finishes with one small product per part.
 """
 
 import numpy as np
 import taichi as ti
 
 from . import runtime
-from .arrays import F64
+from .arrays import F64, I32
 from .checks import real_array
 
-__all__ = ["BLOCKS", "accumulate", "gauss_newton"]
+__all__ = ["BLOCKS", "accumulate", "gauss_newton", "wrench_blocks"]
 
 BLOCKS = 64
 """Fixed number of point blocks: the summation order, hence the result, does not
@@ -199,3 +206,78 @@ def gauss_newton(J, r, w=None):
             if x is not None and not np.isfinite(x).all():
                 raise ValueError(f"{name} contains NaN or infinite values")
     return g, H
+
+
+@ti.kernel
+def _wrench_blocks(points: F64[2], C: F64[3], node: I32[1], brw: F64[2], start: I32[1], out: F64[2]):
+    """Part g sums rows start[g] .. start[g+1]-1 serially, in order: out[g] = [Σ r s | Σ s sᵀ (6 × 6)]."""
+    ti.loop_config(block_dim=1)
+    for g in range(out.shape[0]):
+        acc = ti.Vector.zero(ti.f64, 6)
+        Q = ti.Matrix.zero(ti.f64, 6, 6)
+        for m in range(start[g], start[g + 1]):
+            n = node[m]
+            c = ti.Vector([C[n, 0, j] * brw[m, 0] + C[n, 1, j] * brw[m, 1] for j in ti.static(range(3))])
+            p = ti.Vector([points[n, 0], points[n, 1], points[n, 2]])
+            s = ti.Vector([0.0] * 6, dt=ti.f64)
+            pc = p.cross(c)
+            for j in ti.static(range(3)):
+                s[j], s[3 + j] = pc[j], c[j]
+            acc += brw[m, 2] * s
+            Q += s.outer_product(s)
+        for j in ti.static(range(6)):
+            out[g, j] = acc[j]
+        for i in ti.static(range(6)):
+            for j in ti.static(range(6)):
+                out[g, 6 + 6 * i + j] = Q[i, j]
+
+
+def wrench_blocks(points, C, nodes, b, r, part_start):
+    """Per-part sums of the wrenches of rows ``b_m^T J_i(m)`` of an articulated body.
+
+    Parameters
+    ----------
+    points : float (N, 3)
+        World points p_i.
+    C : float (N, 2, 3)
+        Camera Jacobians dr_i/dp at them.
+    nodes : int (M,)
+        The point of each row, grouped by part: the rows of part g are
+        ``part_start[g] .. part_start[g + 1] - 1``.
+    b : float (M, 2)
+        Image direction of each row.
+    r : float (M,)
+        Residual of each row.
+    part_start : int (G + 1,)
+
+    Returns
+    -------
+    w : float64 (G, 6)
+        ``sum r_m s_m`` per part, with ``s = (p x c, c)`` and ``c = C^T b``.
+    Q : float64 (G, 6, 6)
+        ``sum s_m s_m^T`` per part.
+
+    Notes
+    -----
+    With T_g (6 x K) part g's twists, ``g = sum_g T_g^T w_g`` and
+    ``H = sum_g T_g^T Q_g T_g`` are the Gauss-Newton gradient and Hessian of
+    ``1/2 sum r_m^2`` for rows ``A_m = s_m^T T_g``. One thread per part, rows
+    summed in order: the result does not depend on the thread count.
+    """
+    X = real_array(points, "points", ("N", 3), finite=False)
+    C = real_array(C, "C", (len(X), 2, 3), finite=False)
+    node = np.ascontiguousarray(nodes, dtype=np.int32)
+    m = node.shape[0]
+    brw = np.empty((m, 3))
+    brw[:, :2] = real_array(b, "b", (m, 2), finite=False)
+    brw[:, 2] = real_array(r, "r", (m,), finite=False)
+    start = np.ascontiguousarray(part_start, dtype=np.int32)
+    if start.ndim != 1 or start.size < 1 or start[0] != 0 or start[-1] != m or np.any(np.diff(start) < 0):
+        raise ValueError(f"part_start must rise from 0 to the {m} rows")
+    if m and (node.min() < 0 or node.max() >= len(X)):
+        raise ValueError(f"nodes index points outside [0, {len(X)})")
+    out = np.zeros((start.size - 1, 42))
+    if m:
+        runtime.ensure()
+        _wrench_blocks(X, C, node, brw, start, out)
+    return out[:, :6], out[:, 6:].reshape(-1, 6, 6)

@@ -61,14 +61,17 @@ def _project(X: F64[2], cam: F64[1], want_jacobian: ti.i32, xy: F64[2], depth: F
 
 @ti.kernel
 def _project_articulated(X: F64[2], coef: F64[1], point_group: I32[1], column: I32[2],
-                         xy: F64[2], depth: F64[1], J: F64[3]):
+                         xy: F64[2], depth: F64[1], C: F64[3], J: F64[3]):
     """``column[g]``: how many Jacobian columns group g's twists fill, then those columns;
     ``coef``: the camera (17 values, see :func:`_pinhole`), then per group g and slot j
-    the summed twist (ω, v0) of the column ``column[g, 1 + j]``. A point visits only
-    its group's columns and writes each once; the rest of J stays zero."""
+    the summed twist (ω, v0) of the column ``column[g, 1 + j]``. A point writes its
+    camera Jacobian to C and visits only its group's columns of J, writing each once;
+    the rest of J stays zero."""
     slots = column.shape[1] - 1
     for n in range(X.shape[0]):
-        C = _pinhole(X, n, coef, xy, depth)
+        Cn = _pinhole(X, n, coef, xy, depth)
+        for r, j in ti.static(ti.ndrange(2, 3)):
+            C[n, r, j] = Cn[r, j]
         px, py, pz = X[n, 0], X[n, 1], X[n, 2]
         g = point_group[n]
         for j in range(column[g, 0]):
@@ -79,7 +82,7 @@ def _project_articulated(X: F64[2], coef: F64[1], point_group: I32[1], column: I
             vy = wz * px - wx * pz + coef[b + 4]
             vz = wx * py - wy * px + coef[b + 5]
             for r in ti.static(range(2)):
-                J[n, r, col] = C[r, 0] * vx + C[r, 1] * vy + C[r, 2] * vz
+                J[n, r, col] = Cn[r, 0] * vx + Cn[r, 1] * vy + Cn[r, 2] * vz
 
 
 @dataclass(frozen=True)
@@ -172,7 +175,8 @@ def project_articulated(points, fx, fy, cx, cy, R, t, *, articulation: Articulat
 
     Returns
     -------
-    xy (N, 2), depth (N,), J (N, 2, K) with ``J[n, :, k] = ∂xy_n/∂θ_k``.
+    xy (N, 2), depth (N,), C (N, 2, 3) = ∂xy_n/∂X (0 at or behind ``near``) and
+    J (N, 2, K) with ``J[n, :, k] = ∂xy_n/∂θ_k``.
     """
     X = real_array(points, "points", ("N", 3), finite=False)
     art = articulation
@@ -185,8 +189,8 @@ def project_articulated(points, fx, fy, cx, cy, R, t, *, articulation: Articulat
     motion[:-1] = twists.T
     coef = np.concatenate([_camera(fx, fy, cx, cy, R, t, near), motion.take(art.twist, 0).sum(1).ravel()])
     n, k = X.shape[0], art.n_columns
-    xy, depth, J = np.empty((n, 2)), np.empty(n), np.zeros((n, 2, max(k, 1)))
+    xy, depth, C, J = np.empty((n, 2)), np.empty(n), np.empty((n, 2, 3)), np.zeros((n, 2, max(k, 1)))
     if n:
         runtime.ensure()
-        _project_articulated(X, coef, art.point_group, art.column, xy, depth, J)
-    return xy, depth, J[:, :, :k]
+        _project_articulated(X, coef, art.point_group, art.column, xy, depth, C, J)
+    return xy, depth, C, J[:, :, :k]

@@ -95,7 +95,7 @@ def test_analytic_jacobians_match_central_differences(model, seed):
     if seed == 3:  # also proportions and some shape parameters, "when asked"
         extra = [model.index[n] for n in ("l_thigh.a2", "chest.bend_k", "head.e1", "l_forearm.taper_x")]
         cols = np.r_[cols, np.arange(model.proportion_slice.start, model.proportion_slice.stop), extra]
-    J = project_model(model, x, cam, columns=cols).jacobian
+    J = project_model(model, x, cam, columns=cols).jacobian.dense
     for k, c in enumerate(cols):
         h = 1e-6
         up, dn = x.copy(), x.copy()
@@ -160,11 +160,11 @@ def test_jacobian_column_subsets_agree(model):
     x = random_pose(model, np.random.default_rng(5))
     cam = Camera.look_at((0.4, 1.3, 4.5), (0, 0.9, 0), width=640, height=480)
     every = np.r_[np.flatnonzero(model.estimated), np.arange(model.proportion_slice.start, model.proportion_slice.stop)]
-    J = project_model(model, x, cam, columns=every).jacobian
+    J = project_model(model, x, cam, columns=every).jacobian.dense
     subsets = [[model.index[n] for n in ("hip_x", "l_elbow", "root_tx", "clavicle_y")], [model.index["root_ry"]],
                every[::-1]]
     for cols in subsets + subsets:
-        sub = project_model(model, x, cam, columns=cols).jacobian
+        sub = project_model(model, x, cam, columns=cols).jacobian.dense
         np.testing.assert_allclose(sub, J[:, :, [list(every).index(c) for c in cols]], rtol=1e-12, atol=1e-12)
 
 

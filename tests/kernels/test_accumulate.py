@@ -3,7 +3,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from silpose.kernels.accumulate import accumulate, gauss_newton
+from silpose.kernels.accumulate import accumulate, gauss_newton, wrench_blocks
 
 
 def inputs(n, p, seed=0):
@@ -97,3 +97,41 @@ def test_single_non_finite_entry_detected(which, bad):
     g, H = accumulate(*args)
     np.testing.assert_allclose(H, np.einsum("n,nkp,nkl,nlq->pq", args[3], args[0], args[2], args[0]),
                                rtol=1e-12, atol=1e-12)
+
+
+def _wrench_ref(points, C, nodes, b, r, part_start):
+    """Per part, Σ r s and Σ s sᵀ with s = (p × Cᵀb, Cᵀb), row by row."""
+    G = len(part_start) - 1
+    w, Q = np.zeros((G, 6)), np.zeros((G, 6, 6))
+    for g in range(G):
+        for m in range(part_start[g], part_start[g + 1]):
+            c = C[nodes[m]].T @ b[m]
+            s = np.r_[np.cross(points[nodes[m]], c), c]
+            w[g] += r[m] * s
+            Q[g] += np.outer(s, s)
+    return w, Q
+
+
+@given(n=st.integers(1, 40), m=st.integers(0, 60), parts=st.integers(1, 5), seed=st.integers(0, 1000))
+def test_wrench_blocks_match_a_row_by_row_sum(n, m, parts, seed):
+    rng = np.random.default_rng(seed)
+    points, C = rng.normal(size=(n, 3)), rng.normal(size=(n, 2, 3))
+    nodes, b, r = rng.integers(0, n, m), rng.normal(size=(m, 2)), rng.normal(size=m)
+    start = np.r_[0, np.sort(rng.integers(0, m + 1, parts - 1)), m]
+    w, Q = wrench_blocks(points, C, nodes, b, r, start)
+    w_ref, Q_ref = _wrench_ref(points, C, nodes, b, r, start)
+    np.testing.assert_allclose(w, w_ref, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(Q, Q_ref, rtol=1e-12, atol=1e-12)
+
+
+def test_wrench_blocks_bad_input():
+    points, C = np.zeros((3, 3)), np.zeros((3, 2, 3))
+    ok = (points, C, [0, 1], np.zeros((2, 2)), np.zeros(2), [0, 2])
+    with pytest.raises(ValueError, match="part_start"):
+        wrench_blocks(*ok[:5], [0, 1])
+    with pytest.raises(ValueError, match="nodes"):
+        wrench_blocks(points, C, [0, 3], *ok[3:])
+    with pytest.raises(ValueError, match="C must have shape"):
+        wrench_blocks(points, np.zeros((3, 2, 2)), *ok[2:])
+    with pytest.raises(ValueError, match="b must have shape"):
+        wrench_blocks(points, C, [0, 1], np.zeros((3, 2)), *ok[4:])

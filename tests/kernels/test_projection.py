@@ -18,7 +18,7 @@ def _articulated_ref(points, group, twists, twist_group, twist_column, n_columns
         vel = np.cross(twists[:3, t], points) + twists[3:, t]
         moved = MOVES[group, twist_group[t]] != 0
         J[:, :, twist_column[t]] += np.einsum("nij,nj->ni", C, vel) * moved[:, None]
-    return xy, depth, J
+    return xy, depth, C, J
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -31,11 +31,11 @@ def test_articulated_jacobians_match_numpy(seed):
     twist_column = np.array([0, 1, 2, 3, -1, 4, 5, 5])       # 4: not asked for; 5: shared by two twists
     twists = rng.normal(size=(6, 8))
     art = P.articulation(group, twist_group, MOVES, twist_column, 7)  # column 6: no twist
-    xy, depth, J = P.project_articulated(points, **CAMERA, articulation=art, twists=twists)
+    out = P.project_articulated(points, **CAMERA, articulation=art, twists=twists)
     ref = _articulated_ref(points, group, twists, twist_group, twist_column, 7)
-    np.testing.assert_allclose(xy, ref[0], rtol=1e-12, atol=1e-9)
-    np.testing.assert_allclose(depth, ref[1], rtol=1e-12)
-    np.testing.assert_allclose(J, ref[2], rtol=1e-12, atol=1e-9)
+    xy, depth, C, J = out
+    for name, got, want in zip(("xy", "depth", "C", "J"), out, ref):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-9, err_msg=name)
     assert not J[:, :, 6].any() and not J[:3].any() and np.isnan(xy[0]).all()
 
 
@@ -49,7 +49,7 @@ def test_articulation_lists_each_groups_columns_once():
 def test_articulation_defaults_and_bad_input():
     art = P.articulation([0, 1], [0, 1], MOVES)
     assert art.n_columns == 2 and art.n_twists == 2
-    _, _, J = P.project_articulated([[0, 0, 1.0], [0.1, 0, 1.0]], **CAMERA, articulation=art, twists=np.eye(6)[:, :2])
+    *_, J = P.project_articulated([[0, 0, 1.0], [0.1, 0, 1.0]], **CAMERA, articulation=art, twists=np.eye(6)[:, :2])
     assert J.shape == (2, 2, 2) and not J[0, :, 1].any() and J[1, :, 1].any()
     with pytest.raises(ValueError, match="point_group"):
         P.articulation([0, 4], [0, 1], MOVES)

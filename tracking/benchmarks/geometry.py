@@ -34,11 +34,11 @@ def node_jacobians(quick: bool):
     x[j] = lo[j] + (hi[j] - lo[j]) * rng.uniform(0.3, 0.7, model.n_joint - 6)
     cam = Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=640, height=480)
     cols = np.flatnonzero(model.estimated)
-    ours = project_model(model, x, cam).jacobian
+    ours = project_model(model, x, cam, dense=True).jacobian.dense
     peer = _finite_difference_jacobian(model, x, cam, cols)
     err = float(np.abs(ours - peer).max() / np.abs(peer).max())
     size = f"{model.n_nodes} nodes x {cols.size} params"
     return compare("geometry", "FK + nodes + Jacobians", size, {
-        "silpose (twists, Taichi)": lambda: project_model(model, x, cam),
+        "silpose (twists, Taichi)": lambda: project_model(model, x, cam, dense=True),
         "numpy central differences": lambda: _finite_difference_jacobian(model, x, cam, cols),
     }, repeats=3 if quick else 9, accuracy={"silpose (twists, Taichi)": {"max_rel_diff_to_fd": err}})

@@ -1,0 +1,133 @@
+"""The node Jacobians J_i = ∂r_i/∂x of eq. 12–13, kept as factors.
+
+A node p_i of part g moves under the twist (ω_k, v_k) of parameter k (the sum
+of the twists that parameter drives and that move part g) with velocity
+ω_k × p_i + v_k, so
+
+    J_i = C_i [−[p_i]×  I] T_g,
+
+with C_i = ∂r/∂p the camera's 2×3 Jacobian at p_i and T_g (6×K) the twists
+that move part g, one column per parameter (zero for parameters that do not
+move it). The likelihood only needs products with the J_i:
+
+* ``vjp``: Σ_i a_iᵀ J_i over all nodes (the area gradient, eq. 5–6);
+* ``normal_equations``: the Gauss–Newton sums g = Σ_m r_m A_m and
+  H = Σ_m A_mᵀ A_m over rows A_m = b_mᵀ J_i(m) (the attraction, eq. 12–13,
+  and the explanation term).
+
+With c = C_iᵀ b and the wrench s = (p_i × c, c), a row is A = sᵀ T_g, so
+those sums become per-part sums of s and s sᵀ (6 and 6×6 numbers) followed
+by one product with the T_g: O(N·36 + G·K²) work and no (N, 2, K) array
+(3.3 MB for the default body) to write and read back. Shape parameters x_d
+deform their part, which no twist describes: when they are among the
+columns, their columns come as dense ``extra`` columns and the sums use
+explicit rows. ``dense`` is the explicit (N, 2, K) array, for tests,
+benchmarks and the second-order area term.
+"""
+
+from __future__ import annotations
+
+from functools import cached_property
+from typing import Callable
+
+import numpy as np
+
+from silpose.kernels import gauss_newton, wrench_blocks
+from silpose.kernels.projection import Articulation
+
+
+def _wrenches(points, C, b) -> np.ndarray:
+    """(M, 6) s = (p × c, c), c = Cᵀ b, for points (M, 3), C (M, 2, 3), b (M, 2)."""
+    c = C[:, 0] * b[:, :1] + C[:, 1] * b[:, 1:]
+    return np.concatenate([np.cross(points, c), c], axis=1)
+
+
+def twist_matrix(art: Articulation, twists) -> np.ndarray:
+    """(G, 6, K) T_g: per group (part), the summed twist (ω, v0) that moves it, per column."""
+    G, width = art.column.shape
+    motion = np.zeros((art.n_twists + 1, 6))                            # row T: the zero twist
+    motion[:-1] = np.asarray(twists).T
+    summed = motion.take(art.twist, 0).sum(1).reshape(G, width - 1, 6)
+    g, j = np.nonzero(np.arange(width - 1) < art.column[:, :1])
+    T = np.zeros((G, max(art.n_columns, 1), 6))
+    T[g, art.column[g, 1 + j]] = summed[g, j]
+    return T[:, :art.n_columns].transpose(0, 2, 1).copy()
+
+
+class NodeJacobian:
+    """J_i of every node as C_i [−[p_i]× I] T_g(i) (+ dense columns for shape parameters).
+
+    Parameters
+    ----------
+    points : (N, 3) world nodes p_i, stored part after part (``part`` ascending).
+    camera : (N, 2, 3) C_i = ∂r/∂p (zero rows behind the near plane).
+    part : (N,) int, the part of each node.
+    twist : callable returning T_g (G, 6, K), per part the summed twist (ω, v0) of
+        each column (:func:`twist_matrix`; formed when first needed).
+    extra : (N, 2, K) or None: the columns no twist describes (zero elsewhere).
+    dense : callable returning the explicit (N, 2, K) Jacobian.
+    """
+
+    def __init__(self, points, camera, part, twist: Callable[[], np.ndarray], *, extra=None,
+                 dense: Callable[[], np.ndarray]):
+        self.points, self.camera, self.part, self.extra = points, camera, part, extra
+        self._twist, self._dense = twist, dense
+
+    @cached_property
+    def twist(self) -> np.ndarray:
+        """(G, 6, K) T_g."""
+        return self._twist()
+
+    @property
+    def n_columns(self) -> int:
+        return self.twist.shape[2]
+
+    @cached_property
+    def dense(self) -> np.ndarray:
+        """(N, 2, K) the J_i themselves."""
+        return self._dense()
+
+    def _blocks(self, nodes, b, r):
+        """Per-part Σ r s (G, 6) and Σ s sᵀ (G, 6, 6) of the rows (:func:`~silpose.kernels.wrench_blocks`)."""
+        if np.any(nodes[1:] < nodes[:-1]):
+            order = np.argsort(nodes, kind="stable")
+            nodes, b, r = nodes[order], b[order], r[order]
+        start = np.searchsorted(self.part[nodes], np.arange(self.twist.shape[0] + 1))
+        return wrench_blocks(self.points, self.camera, nodes, b, r, start)
+
+    def rows(self, nodes, b) -> np.ndarray:
+        """(M, K) explicit rows b_mᵀ J_i(m) for node indices ``nodes`` (M,) and directions b (M, 2)."""
+        nodes = np.asarray(nodes)
+        s = _wrenches(self.points[nodes], self.camera[nodes], b)
+        gid = self.part[nodes]
+        A = np.empty((nodes.size, self.n_columns))
+        for g in np.unique(gid):
+            here = gid == g
+            A[here] = s[here] @ self.twist[g]
+        if self.extra is not None:
+            E = self.extra[nodes]
+            A += E[:, 0] * b[:, :1] + E[:, 1] * b[:, 1:]
+        return A
+
+    def vjp(self, a) -> np.ndarray:
+        """(K,) Σ_i a_iᵀ J_i over all nodes, a (N, 2)."""
+        a = np.asarray(a, dtype=np.float64)
+        nodes = np.flatnonzero(a.any(1))            # e.g. the area's: only its boundary nodes
+        w, _ = self._blocks(nodes, a[nodes], np.ones(nodes.size))
+        g = w.ravel() @ self.twist.reshape(-1, self.n_columns)
+        if self.extra is not None:
+            g += a.ravel() @ self.extra.reshape(-1, self.n_columns)
+        return g
+
+    def normal_equations(self, nodes, b, r) -> tuple[np.ndarray, np.ndarray]:
+        """g = Σ_m r_m A_m and H = Σ_m A_mᵀ A_m over the rows A_m = b_mᵀ J_i(m).
+
+        ``nodes`` (M,) may repeat (two rows of one node); ``b`` (M, 2), ``r`` (M,).
+        """
+        nodes, b, r = np.asarray(nodes), np.asarray(b, dtype=np.float64), np.asarray(r, dtype=np.float64)
+        if self.extra is not None:
+            return gauss_newton(self.rows(nodes, b), r)
+        w, Q = self._blocks(nodes, b, r)
+        G, K = self.twist.shape[0], self.n_columns
+        T = self.twist.reshape(G * 6, K)
+        return w.ravel() @ T, T.T @ np.matmul(Q, self.twist).reshape(G * 6, K)
