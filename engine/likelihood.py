@@ -84,9 +84,9 @@ class Field:
     values: np.ndarray
     origin: tuple[int, int] = (0, 0)   # (x0, y0) of the box
 
-    def sample(self, points):
+    def sample(self, points, *, hessian: bool = True):
         """Value, gradient and Hessian at image points (:func:`~silpose.kernels.sample_field`)."""
-        return sample_field(self.values, np.asarray(points, dtype=np.float64) - self.origin)
+        return sample_field(self.values, np.asarray(points, dtype=np.float64) - self.origin, hessian=hessian)
 
 
 class Observation:
@@ -229,10 +229,10 @@ def _psd(M: np.ndarray) -> np.ndarray:
             + np.maximum(l2, 0)[:, None, None] * v[:, :, None] * v[:, None, :])
 
 
-def _sampled(view: ModelView, field: Field):
+def _sampled(view: ModelView, field: Field, hessian: bool = False):
     """``field`` and its derivatives at the nodes in front of the camera where it is non-zero.
 
-    Returns (nodes, value, grad, hess, w0) with w0 = 1/N, N all the model's nodes
+    Returns (nodes, value, grad, hess, w0) (hess None unless asked) with w0 = 1/N, N all the model's nodes
     (a constant, so that σ does not depend on the mesh resolution); None when no
     node is in front. Nodes where the field vanishes (inside the silhouette, for
     D) add nothing to a term or its derivatives and are dropped here.
@@ -240,9 +240,10 @@ def _sampled(view: ModelView, field: Field):
     nodes = np.flatnonzero(view.projection.in_front)
     if nodes.size == 0:
         return None
-    value, grad, hess = field.sample(view.projection.xy[nodes])
+    value, grad, hess = field.sample(view.projection.xy[nodes], hessian=hessian)
     keep = value != 0
-    return nodes[keep], value[keep], grad[keep], hess[keep], 1.0 / view.projection.in_front.size
+    return (nodes[keep], value[keep], grad[keep], hess[keep] if hessian else None,
+            1.0 / view.projection.in_front.size)
 
 
 def _squared(view: ModelView, field: Field, sigma: float) -> Term:
@@ -276,7 +277,7 @@ def attraction(view: ModelView, obs: Observation, sigma: float, *, power: int = 
         return _squared(view, obs.distance, sigma)
     if power != 1:
         raise ValueError(f"attraction power must be 1 or 2, got {power}")
-    sampled = _sampled(view, obs.distance)
+    sampled = _sampled(view, obs.distance, hessian=True)
     if sampled is None:
         return Term.zero(view.n_columns)
     nodes, value, grad, hess, w0 = sampled

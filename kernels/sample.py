@@ -28,7 +28,7 @@ def _keys(t: ti.f64):
 
 
 @ti.kernel
-def _sample(field: F32[2], pts: F64[2],
+def _sample(field: F32[2], pts: F64[2], hessian: ti.template(),
             val: F64[1], grad: F64[2],
             hess: F64[3]):
     height, width = field.shape[0], field.shape[1]
@@ -53,9 +53,10 @@ def _sample(field: F32[2], pts: F64[2],
                 f += wy[a] * wx[b] * s
                 fx += wy[a] * dx[b] * s
                 fy += dy[a] * wx[b] * s
-                fxx += wy[a] * ddx[b] * s
-                fxy += dy[a] * dx[b] * s
-                fyy += ddy[a] * wx[b] * s
+                if ti.static(hessian):
+                    fxx += wy[a] * ddx[b] * s
+                    fxy += dy[a] * dx[b] * s
+                    fyy += ddy[a] * wx[b] * s
         # outside the image: f is taken at the clamped point, which does not move
         # along an axis on which the point is outside; add the distance to the image
         ox, oy = px - cx, py - cy
@@ -75,11 +76,12 @@ def _sample(field: F32[2], pts: F64[2],
                 fyy += (1.0 - ny * ny) / r
         val[n] = f
         grad[n, 0], grad[n, 1] = fx, fy
-        hess[n, 0, 0], hess[n, 0, 1], hess[n, 1, 0], hess[n, 1, 1] = fxx, fxy, fxy, fyy
+        if ti.static(hessian):
+            hess[n, 0, 0], hess[n, 0, 1], hess[n, 1, 0], hess[n, 1, 1] = fxx, fxy, fxy, fyy
 
 
-def sample_field(field, points):
-    """Value, gradient and Hessian of a field's bicubic interpolant at points.
+def sample_field(field, points, *, hessian: bool = True):
+    """Value, gradient and (if asked) Hessian of a field's bicubic interpolant at points.
 
     Parameters
     ----------
@@ -89,13 +91,16 @@ def sample_field(field, points):
     points : float (N, 2)
         ``(x, y)`` = (column, row), pixel centres at integer coordinates; any
         finite value, inside the image or not.
+    hessian : bool
+        Also the second derivatives (``False``: ``hess`` is None, for a
+        third less work).
 
     Returns
     -------
     value : float64 (N,)
     grad : float64 (N, 2)
         ``(d/dx, d/dy)``.
-    hess : float64 (N, 2, 2)
+    hess : float64 (N, 2, 2) or None
         ``[[d2/dx2, d2/dxdy], [d2/dydx, d2/dy2]]`` (symmetric).
 
     Raises
@@ -129,8 +134,8 @@ def sample_field(field, points):
                          "transform is +inf everywhere); nothing to sample")
     points = real_array(points, "points", (None, 2))
     n = len(points)
-    value, grad, hess = np.empty(n), np.empty((n, 2)), np.empty((n, 2, 2))
+    value, grad, hess = np.empty(n), np.empty((n, 2)), np.empty((n, 2, 2) if hessian else (1, 2, 2))
     if n:
         runtime.ensure()
-        _sample(field, points, value, grad, hess)
-    return value, grad, hess
+        _sample(field, points, bool(hessian), value, grad, hess)
+    return value, grad, (hess if hessian else None)

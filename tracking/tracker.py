@@ -15,9 +15,10 @@ processing. :class:`Tracker` supplies both around
 4. *detect failure*, an IoU of model and silhouette below
    ``iou_threshold`` or an energy far above the running median of the good
    frames, and *recover* by restarting from a few perturbed predictions and
-   from the last good pose; the best wins (``recovered`` when a restart won),
-   and a frame that still fails is logged ``failed``. A weak but not failed
-   fit (IoU below ``retry_iou``) tries the same restarts;
+   from the last good pose, in turn until one fits well (not failed, IoU at
+   least ``retry_iou``); the best fit tried wins (``recovered`` when a
+   restart won), and a frame that still fails is logged ``failed``. A weak
+   but not failed fit (IoU below ``retry_iou``) tries the same restarts;
 5. with no track yet (the first frame, after the person left, after
    ``reinit_after`` failures in a row) *start* automatically: an upright body
    stood where the silhouette's box meets the floor, fitted at several
@@ -77,7 +78,7 @@ class TrackerConfig:
     retry_iou: float = 0.88                 #: below this IoU the restarts are tried too (the best fit wins)
     energy_jump: float = 4.0                #: ... as has one above this × the running median
     energy_window: int = 15                 #: good frames in the running median
-    restarts: int = 3                       #: perturbed predictions tried on a failure
+    restarts: int = 3                       #: perturbed predictions tried on a failure (until one fits well)
     restart_sigma_deg: float = 10.0         #: their spread in the joint angles
     restart_sigma_m: float = 0.05           #: and in the root translation
     reinit_after: int = 3                   #: failures in a row before a fresh start
@@ -185,9 +186,12 @@ class Tracker:
                 starts = self._perturbed(prediction, index)
                 if len(self.good) > 1:  # with one good frame the prediction is that pose
                     starts.append(self.good[-1][1])
-                best = max([first] + [self._fit(target, s, fits, reference=prediction)
-                                      for s in starts], key=_iou_key)
-                restarts = len(starts)
+                best, restarts = first, 0
+                for s in starts:                       # until one is good enough; the best wins
+                    res = self._fit(target, s, fits, reference=prediction)
+                    best, restarts = max(best, res, key=_iou_key), restarts + 1
+                    if not self.failed(best) and best.iou >= self.config.retry_iou:
+                        break
             recovered = best is not first
         else:
             mode = "start"

@@ -95,3 +95,13 @@ def test_empty_points():
 def test_bad_input(field, points, match):
     with pytest.raises(ValueError, match=match):
         sample_field(field, points)
+
+
+def test_without_the_hessian_value_and_gradient_are_the_same():
+    rng = np.random.default_rng(3)
+    p = rng.uniform(-5, FIELD.shape[1] + 5, (200, 2))
+    v, g, hs = sample_field(FIELD, p)
+    v2, g2, none = sample_field(FIELD, p, hessian=False)
+    assert none is None and hs.shape == (200, 2, 2)
+    np.testing.assert_allclose(v, v2, rtol=1e-13, atol=1e-13)   # the same sums, compiled apart
+    np.testing.assert_allclose(g, g2, rtol=1e-13, atol=1e-13)
