@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import time
 import warnings
-from functools import partial
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -139,9 +138,7 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
             o.distance  # noqa: B018  (built once per frame, reused by every evaluation)
     t_fields = time.perf_counter() - t_fields
 
-    term_fns = {name: lk.TERMS[name] for name in terms}
-    if "area" in term_fns:
-        term_fns["area"] = partial(lk.area, second_order=area_second_order)
+    options = {name: (sig[name], {"second_order": area_second_order} if name == "area" else {}) for name in terms}
 
     def full(xe):
         x = x0.copy()
@@ -156,7 +153,7 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
         kin = model.kinematics(x)
         for obs in observations:
             view = lk.view_model(model, x, obs.camera, cols, kin)
-            contributions += [(name, term(view, obs, sig[name])) for name, term in term_fns.items()]
+            contributions += lk.evaluate(view, obs, options).items()
             points.append(np.where(view.projection.in_front[:, None], view.projection.xy, 0.0))
             masks.append(view.raster.mask)
         if penetration:

@@ -16,9 +16,10 @@ move it). The likelihood only needs products with the J_i:
   and the explanation term).
 
 With c = C_iᵀ b and the wrench s = (p_i × c, c), a row is A = sᵀ T_g, so
-those sums become per-part sums of s and s sᵀ (6 and 6×6 numbers) followed
-by one product with the T_g: O(N·36 + G·K²) work and no (N, 2, K) array
-(3.3 MB for the default body) to write and read back. Shape parameters x_d
+those sums become per-part sums of s and s sᵀ (6 and 6×6 numbers; one kernel
+launch for several sets of rows) followed by one product with the T_g:
+O(N·36 + G·K²) work and no (N, 2, K) array (3.3 MB for the default body) to
+write and read back. Shape parameters x_d
 deform their part, which no twist describes: when they are among the
 columns, their columns come as dense ``extra`` columns and the sums use
 explicit rows. ``dense`` is the explicit (N, 2, K) array, for tests,
@@ -87,14 +88,6 @@ class NodeJacobian:
         """(N, 2, K) the J_i themselves."""
         return self._dense()
 
-    def _blocks(self, nodes, b, r):
-        """Per-part Σ r s (G, 6) and Σ s sᵀ (G, 6, 6) of the rows (:func:`~silpose.kernels.wrench_blocks`)."""
-        if np.any(nodes[1:] < nodes[:-1]):
-            order = np.argsort(nodes, kind="stable")
-            nodes, b, r = nodes[order], b[order], r[order]
-        start = np.searchsorted(self.part[nodes], np.arange(self.twist.shape[0] + 1))
-        return wrench_blocks(self.points, self.camera, nodes, b, r, start)
-
     def rows(self, nodes, b) -> np.ndarray:
         """(M, K) explicit rows b_mᵀ J_i(m) for node indices ``nodes`` (M,) and directions b (M, 2)."""
         nodes = np.asarray(nodes)
@@ -113,21 +106,25 @@ class NodeJacobian:
         """(K,) Σ_i a_iᵀ J_i over all nodes, a (N, 2)."""
         a = np.asarray(a, dtype=np.float64)
         nodes = np.flatnonzero(a.any(1))            # e.g. the area's: only its boundary nodes
-        w, _ = self._blocks(nodes, a[nodes], np.ones(nodes.size))
-        g = w.ravel() @ self.twist.reshape(-1, self.n_columns)
-        if self.extra is not None:
-            g += a.ravel() @ self.extra.reshape(-1, self.n_columns)
-        return g
+        return self.normal_equations((nodes, a[nodes], np.ones(nodes.size)))[0][0]
 
-    def normal_equations(self, nodes, b, r) -> tuple[np.ndarray, np.ndarray]:
-        """g = Σ_m r_m A_m and H = Σ_m A_mᵀ A_m over the rows A_m = b_mᵀ J_i(m).
+    def normal_equations(self, *row_sets) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per row set ``(nodes, b, r)``: g = Σ_m r_m A_m and H = Σ_m A_mᵀ A_m, A_m = b_mᵀ J_i(m).
 
-        ``nodes`` (M,) may repeat (two rows of one node); ``b`` (M, 2), ``r`` (M,).
+        ``nodes`` (M,) may repeat (two rows of one node) and come in any order;
+        ``b`` (M, 2), ``r`` (M,). All sets share one kernel launch: their rows
+        are sorted by (set, part) into the blocks of :func:`~silpose.kernels.wrench_blocks`.
         """
-        nodes, b, r = np.asarray(nodes), np.asarray(b, dtype=np.float64), np.asarray(r, dtype=np.float64)
+        sets = [(np.asarray(n), np.asarray(b, dtype=np.float64), np.asarray(r, dtype=np.float64))
+                for n, b, r in row_sets]
         if self.extra is not None:
-            return gauss_newton(self.rows(nodes, b), r)
-        w, Q = self._blocks(nodes, b, r)
+            return [gauss_newton(self.rows(n, b), r) for n, b, r in sets]
         G, K = self.twist.shape[0], self.n_columns
+        block = np.concatenate([i * G + self.part[n] for i, (n, _, _) in enumerate(sets)]) if sets else []
+        order = np.argsort(block, kind="stable")
+        nodes, b, r = (np.concatenate([s[k] for s in sets])[order] for k in range(3))
+        start = np.searchsorted(np.asarray(block)[order], np.arange(len(sets) * G + 1))
+        w, Q = wrench_blocks(self.points, self.camera, nodes, b, r, start)
         T = self.twist.reshape(G * 6, K)
-        return w.ravel() @ T, T.T @ np.matmul(Q, self.twist).reshape(G * 6, K)
+        return [(w[i * G:(i + 1) * G].ravel() @ T,
+                 T.T @ np.matmul(Q[i * G:(i + 1) * G], self.twist).reshape(G * 6, K)) for i in range(len(sets))]

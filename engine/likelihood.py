@@ -10,6 +10,8 @@ Every term is a function ``term(view, obs, sigma) -> Term`` of
 
 and returns its energy with the gradient and (Gauss–Newton) Hessian over the
 estimated parameters. Each term is scaled by ``1/(2σ²)`` with its own σ.
+:func:`evaluate` computes several terms at once, with one kernel launch for
+all the sums they need through the node Jacobians.
 
 Terms (``TERMS``):
 
@@ -31,7 +33,7 @@ Terms (``TERMS``):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, wraps
 
 import cv2
 import numpy as np
@@ -162,6 +164,44 @@ def _scale(sigma: float) -> float:
     return 1.0 / (2.0 * sigma * sigma)
 
 
+def _run(view: ModelView, steps) -> list[Term]:
+    """Run terms written as steps (:func:`_term`): all their rows go through one kernel launch."""
+    terms, pending = [None] * len(steps), []
+    for i, step in enumerate(steps):
+        try:
+            pending.append((i, step, next(step)))
+        except StopIteration as done:       # a term that needs no sums through J
+            terms[i] = done.value
+    sums = view.J.normal_equations(*(rows for _, _, rows in pending)) if pending else []
+    for (i, step, _), received in zip(pending, sums):
+        try:
+            step.send(received)
+        except StopIteration as done:
+            terms[i] = done.value
+    return terms
+
+
+def _term(steps):
+    """A likelihood term from its steps, a generator that yields (at most once) the rows
+    ``(nodes, b, r)`` whose sums g = Σ r_m b_mᵀJ_m, H = Σ J_mᵀb_m b_mᵀJ_m it needs
+    (:meth:`~silpose.engine.jacobian.NodeJacobian.normal_equations`), receives them
+    and returns its :class:`Term`. The function returned runs the term alone;
+    :func:`evaluate` runs several with their rows in one launch."""
+    @wraps(steps)
+    def term(view: ModelView, obs: Observation, sigma: float, **options) -> Term:
+        return _run(view, [steps(view, obs, sigma, **options)])[0]
+
+    term.steps = steps
+    return term
+
+
+def evaluate(view: ModelView, obs: Observation, terms: dict) -> dict[str, Term]:
+    """Several terms at once, ``{name: (sigma, options)}`` of :data:`TERMS`, one kernel launch for their sums."""
+    names = list(terms)
+    steps = [TERMS[name].steps(view, obs, sigma, **options) for name, (sigma, options) in terms.items()]
+    return dict(zip(names, _run(view, steps)))
+
+
 # ----------------------------------------------------------------------------- area
 def model_area(view: ModelView) -> float:
     """S_a of eq. 2: the summed area of the visible triangles, in pixels."""
@@ -184,6 +224,7 @@ def area_second_order(view: ModelView) -> np.ndarray:
     return FRONT * 0.5 * (A + A.T)
 
 
+@_term
 def area(view: ModelView, obs: Observation, sigma: float, *, measure: str = "pixels",
          second_order: bool = False) -> Term:
     """e_a = (1/2σ²) ((S_a − S_g)/S_g)², eq. 3, with g of eq. 4–6 and H of eq. 7 (+ eq. 8).
@@ -209,7 +250,9 @@ def area(view: ModelView, obs: Observation, sigma: float, *, measure: str = "pix
         raise ValueError(f"area measure must be 'pixels' or 'triangles', got {measure!r}")
     w = _scale(sigma) / obs.area**2
     r = s_a - obs.area
-    dS = area_gradient(view)
+    a = view.visibility.gradient
+    nodes = np.flatnonzero(a.any(1))                       # the visible region's boundary nodes
+    dS = FRONT * (yield nodes, a[nodes], np.ones(nodes.size))[0]   # area_gradient, eq. 5–6
     H = 2 * w * np.outer(dS, dS)
     if second_order:
         H += 2 * w * r * area_second_order(view)
@@ -256,10 +299,11 @@ def _squared(view: ModelView, field: Field, sigma: float) -> Term:
         return Term.zero(view.n_columns)
     nodes, value, grad, _, w0 = sampled
     w = _scale(sigma) * w0
-    g, H = view.J.normal_equations(nodes, grad, value)
+    g, H = yield nodes, grad, value
     return Term(w * float((value**2).sum()), 2 * w * g, 2 * w * H)
 
 
+@_term
 def attraction(view: ModelView, obs: Observation, sigma: float, *, power: int = ATTRACTION_POWER) -> Term:
     """e_s = (1/2σ²) (1/N) Σ_i D(r_i)^p, eq. 9–10, with g of eq. 12 and H of eq. 13.
 
@@ -274,7 +318,7 @@ def attraction(view: ModelView, obs: Observation, sigma: float, *, power: int = 
     so that H stays positive semi-definite.
     """
     if power == 2:
-        return _squared(view, obs.distance, sigma)
+        return (yield from _squared(view, obs.distance, sigma))
     if power != 1:
         raise ValueError(f"attraction power must be 1 or 2, got {power}")
     sampled = _sampled(view, obs.distance, hessian=True)
@@ -287,12 +331,14 @@ def attraction(view: ModelView, obs: Observation, sigma: float, *, power: int = 
 
 
 # ----------------------------------------------------------------------------- inside
+@_term
 def inside(view: ModelView, obs: Observation, sigma: float) -> Term:
     """Deutscher et al. 2000: (1/2σ²) (1/N) Σ_i (1 − S̃(r_i))² over the nodes, Gauss–Newton H."""
-    return _squared(view, obs.outside, sigma)
+    return (yield from _squared(view, obs.outside, sigma))
 
 
 # ----------------------------------------------------------------------------- explanation
+@_term
 def explanation(view: ModelView, obs: Observation, sigma: float, *, max_pixels: int = 4000) -> Term:
     """Ours: (1/2σ²) (1/S_g) Σ_b |r_n(b) − b|² over silhouette pixels b the model misses.
 
@@ -312,8 +358,7 @@ def explanation(view: ModelView, obs: Observation, sigma: float, *, max_pixels: 
     tree = cKDTree(view.projection.xy[nodes], balanced_tree=False, compact_nodes=False)  # faster to build
     node = nodes[tree.query(missed)[1]]
     r = view.projection.xy[node] - missed                         # (M, 2) residual vectors
-    g, H = view.J.normal_equations(np.repeat(node, 2), np.tile(np.eye(2), (node.size, 1)),
-                                   r.ravel())                  # two rows (x, y) per pixel
+    g, H = yield np.repeat(node, 2), np.tile(np.eye(2), (node.size, 1)), r.ravel()  # rows x, y per pixel
     w = _scale(sigma) * stride / obs.area
     return Term(w * float((r**2).sum()), 2 * w * g, 2 * w * H)
 

@@ -45,9 +45,12 @@ def test_products_match_the_dense_jacobian(model, seed, with_shape, m):
     b, r = rng.normal(size=(m, 2)), rng.normal(size=m)
     rows = np.einsum("mr,mrk->mk", b, D[nodes])
     np.testing.assert_allclose(J.rows(nodes, b), rows, rtol=0, atol=1e-9 * scale)
-    g, H = J.normal_equations(nodes, b, r)
+    half = m // 2          # two sets in one call, each as if alone
+    (g, H), (g1, H1) = J.normal_equations((nodes, b, r), (nodes[:half], b[:half], r[:half]))
     np.testing.assert_allclose(g, rows.T @ r, rtol=0, atol=1e-8 * scale)
     np.testing.assert_allclose(H, rows.T @ rows, rtol=0, atol=1e-8 * scale**2)
+    np.testing.assert_allclose(g1, rows[:half].T @ r[:half], rtol=0, atol=1e-8 * scale)
+    np.testing.assert_allclose(H1, rows[:half].T @ rows[:half], rtol=0, atol=1e-8 * scale**2)
 
 
 def test_nodes_behind_the_camera_have_zero_rows(model):

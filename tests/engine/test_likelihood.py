@@ -146,3 +146,19 @@ def test_observation_rejects_bad_silhouettes(scene):
         lk.Observation(cam, np.zeros((10, 10), bool))
     with pytest.raises(ValueError, match="unknown likelihood term"):
         lk.check_terms(("area", "edges"))
+
+
+def test_terms_evaluated_together_equal_each_alone(scene):
+    """lk.evaluate shares one launch for every term's sums through J; each term's result is its own."""
+    model, cam, obs, x = scene
+    view = lk.view_model(model, x, cam, np.flatnonzero(model.estimated))
+    specs = {"area": (0.05, {"second_order": True}), "attraction": (1.0, {}), "inside": (0.3, {}),
+             "explanation": (2.0, {})}
+    together = lk.evaluate(view, obs, specs)
+    assert list(together) == list(specs)
+    for name, (sigma, options) in specs.items():
+        alone = lk.TERMS[name](view, obs, sigma, **options)
+        assert together[name].energy == alone.energy
+        np.testing.assert_allclose(together[name].gradient, alone.gradient, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(together[name].hessian, alone.hessian, rtol=1e-12, atol=1e-9)
+    assert lk.evaluate(view, obs, {"attraction": (1.0, {"power": 1})})["attraction"].energy > 0
