@@ -66,6 +66,7 @@ _DI = (-1, -1, -1, 0, 0, 1, 1, 1)
 _DJ = (-1, 0, 1, -1, 1, -1, 0, 1)
 
 
+@runtime.lean
 @ti.kernel
 def _march_kernel(value: F32[1],
                   base: F32[1],
@@ -124,6 +125,7 @@ def _march_kernel(value: F32[1],
             nearest[p] = (p // width - 1 - oy[p]) * (width - 2) + (p % width - 1 - ox[p])
 
 
+@runtime.lean
 @ti.kernel
 def _collapse_kernel(nearest: I32[2],
                      region: U8[2],

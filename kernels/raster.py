@@ -122,6 +122,7 @@ def _cut(xa: ti.f32, ya: ti.f32, za: ti.f32, xb: ti.f32, yb: ti.f32, zb: ti.f32,
     return hx / near, hy / near
 
 
+@runtime.lean
 @ti.kernel
 def _raster(xy: F32[2], z: F32[1],
             tri: I32[2], near: ti.f32, cull: ti.f32,

@@ -23,6 +23,7 @@ import os
 
 os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")  # keep our CLI's stdout clean
 
+import numpy as np  # noqa: E402
 import taichi as ti  # noqa: E402
 import threadpoolctl  # noqa: E402
 
@@ -85,3 +86,83 @@ def threads() -> int:
     """CPU threads Taichi may use."""
     ensure()
     return int(_state["threads"])
+
+
+# ----------------------------------------------------------------------------- lean launches
+def lean(kernel):
+    """``kernel`` (a ``@ti.kernel``) with a lean launch path for numpy arguments.
+
+    Taichi's own call processes every argument in Python: measured on the
+    CPU here, about 250 µs to launch a kernel with 7 arrays and 2 scalars,
+    against 0.1–1 ms of work in our kernels. The first call with a new
+    argument signature (dtype and dimensions of each array, the values of the
+    template arguments) goes through Taichi, which checks the arguments and
+    compiles; later calls with the same signature launch that compiled
+    kernel with their arguments set directly, as Taichi's call sets them
+    (C-contiguous arrays by pointer and shape, scalars by value): 100 µs for
+    the same launch. An argument of any other kind (a non-contiguous array,
+    a Taichi ndarray) takes Taichi's path, as does a kernel with a return
+    value, or a Taichi without these internals (the wrapper is then the
+    kernel itself).
+    """
+    primal = getattr(kernel, "_primal", None)
+    if primal is None or not hasattr(primal, "compiled_kernels") or primal.return_type is not None:
+        return kernel
+    from taichi.lang import impl
+    from taichi.types import primitive_types
+
+    kinds, element_dims = [], []   # per argument: "template", "float", "int", "uint" or "array"
+    for arg in primal.arguments:
+        a = arg.annotation
+        dtype = getattr(a, "dtype", None)
+        element_dims.append(0 if dtype is None or id(dtype) in primitive_types.type_ids else dtype.ndim)
+        if isinstance(a, ti.template):
+            kinds.append("template")
+        elif id(a) in primitive_types.real_type_ids:
+            kinds.append("float")
+        elif id(a) in primitive_types.integer_type_ids:
+            kinds.append("uint" if a in (ti.u8, ti.u16, ti.u32, ti.u64) else "int")
+        else:
+            kinds.append("array")
+    slots = [(i, (n,), kind) for n, (i, kind) in enumerate((i, k) for i, k in enumerate(kinds) if k != "template")]
+    compiled: dict = {}  # signature → (Taichi runtime, its compiled kernel)
+
+    def signature(args):
+        """What picks the compiled kernel; None where an argument needs Taichi's own handling."""
+        key = []
+        for a, kind in zip(args, kinds):
+            if kind == "template":
+                key.append(a)
+            elif kind == "array":
+                key.append((a.dtype.num, a.ndim) if isinstance(a, np.ndarray) and a.flags.c_contiguous else None)
+            else:
+                key.append("#" if isinstance(a, (int, float, np.number)) else None)
+        return tuple(key)
+
+    def launch(*args):
+        runtime = impl.get_runtime()          # a new one after ti.reset / ti.init
+        key = signature(args) if len(args) == len(kinds) else None
+        entry = compiled.get(key)
+        if entry is None or entry[0] is not runtime:
+            kernel(*args)
+            if key is not None and None not in key:
+                compiled[key] = (runtime, primal.compiled_kernels[primal.ensure_compiled(*args)])
+            return
+        ctx = entry[1].make_launch_context()
+        for i, index, kind in slots:
+            a = args[i]
+            if kind == "array":     # the shape without the element's (a vector dtype's) dimensions
+                shape = a.shape[:a.ndim - element_dims[i]] if element_dims[i] else a.shape
+                ctx.set_arg_external_array_with_shape(index, a.ctypes.data, a.nbytes, shape, 0)
+            elif kind == "float":
+                ctx.set_arg_float(index, float(a))
+            elif kind == "int":
+                ctx.set_arg_int(index, int(a))
+            else:
+                ctx.set_arg_uint(index, int(a))
+        prog = runtime.prog
+        prog.launch_kernel(prog.compile_kernel(prog.config(), prog.get_device_caps(), entry[1]), ctx)
+
+    launch.__wrapped__ = kernel
+    launch.__doc__ = kernel.__doc__
+    return launch

@@ -27,6 +27,7 @@ def _keys(t: ti.f64):
     return w, d, dd
 
 
+@runtime.lean
 @ti.kernel
 def _sample(field: F32[2], pts: F64[2], hessian: ti.template(),
             val: F64[1], grad: F64[2],

@@ -45,12 +45,14 @@ def _node_visible(zbuf: F32[2], xy: F64[2], z: F64[1], scale: ti.f32, near: ti.f
     return ti.cast(z[n] > near and z[n] <= limit, ti.u8)
 
 
+@runtime.lean
 @ti.kernel
 def _visible(zbuf: F32[2], xy: F64[2], z: F64[1], scale: ti.f32, near: ti.f64, out: U8[1]):
     for n in range(z.shape[0]):
         out[n] = _node_visible(zbuf, xy, z, scale, near, n)
 
 
+@runtime.lean
 @ti.kernel
 def _visible_area(zbuf: F32[2], xy: F64[2], z: F64[1], scale: ti.f32, near: ti.f64, tri: I32[2],
                   start: I32[1], corner: I32[2], node_vis: U8[1], tri_vis: U8[1],

@@ -1,7 +1,12 @@
+from unittest import mock
+
+import numpy as np
 import pytest
+import taichi as ti
 import threadpoolctl
 
 from silpose.kernels import runtime
+from silpose.kernels.arrays import F64, I32
 
 
 def test_one_initialisation_owns_the_threads():
@@ -18,3 +23,41 @@ def test_bad_arch_requests():
     other = "cuda" if runtime.arch() != "cuda" else "vulkan"
     with pytest.raises(RuntimeError, match="already initialised"):
         runtime.init(other)
+
+
+_V2 = ti.types.vector(2, ti.f64)
+
+
+@runtime.lean
+@ti.kernel
+def _axpy(out: F64[1], x: F64[2], v: ti.types.ndarray(dtype=_V2, ndim=1), idx: I32[1],
+          a: ti.f64, k: ti.i32, twice: ti.template()):
+    for n in range(out.shape[0]):
+        s = a * x[n, 1] + v[n][0] + k * idx[n]
+        if ti.static(twice):
+            s *= 2.0
+        out[n] += s
+
+
+def _reference(x, v, idx, a, k, twice):
+    return (a * x[:, 1] + v[:, 0] + k * idx) * (2.0 if twice else 1.0)
+
+
+def test_lean_launches_match_taichis_own():
+    rng = np.random.default_rng(0)
+    x, v, idx = rng.normal(size=(7, 3)), rng.normal(size=(7, 2)), rng.integers(0, 9, 7).astype(np.int32)
+    for twice in (False, True, False):         # the first call of each signature compiles, the next are lean
+        for a, k in ((0.5, 2), (-1.5, 3)):
+            out = np.zeros(7)
+            _axpy(out, x, v, idx, a, k, twice)
+            np.testing.assert_allclose(out, _reference(x, v, idx, a, k, twice), rtol=1e-15)
+    primal = _axpy.__wrapped__._primal
+    with mock.patch.object(type(primal), "__call__", side_effect=AssertionError("took Taichi's path")):
+        out = np.zeros(7)
+        _axpy(out, x, v, idx, 2.0, 1, True)   # a signature seen before: launched lean
+        np.testing.assert_allclose(out, _reference(x, v, idx, 2.0, 1, True), rtol=1e-15)
+    out = np.zeros(14)[::2]                    # not contiguous: Taichi's own path and its error
+    with pytest.raises(ValueError, match="contiguous"):
+        _axpy(out, x, v, idx, 0.5, 2, False)
+    with pytest.raises(Exception, match="(?i)dtype|type"):
+        _axpy(np.zeros(7, np.float32), x, v, idx, 0.5, 2, False)
