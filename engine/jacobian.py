@@ -105,7 +105,7 @@ class NodeJacobian:
     def vjp(self, a) -> np.ndarray:
         """(K,) Σ_i a_iᵀ J_i over all nodes, a (N, 2)."""
         a = np.asarray(a, dtype=np.float64)
-        nodes = np.flatnonzero(a.any(1))            # e.g. the area's: only its boundary nodes
+        nodes = np.flatnonzero((a[:, 0] != 0) | (a[:, 1] != 0))   # e.g. the area's: its boundary nodes
         return self.normal_equations((nodes, a[nodes], np.ones(nodes.size)))[0][0]
 
     def normal_equations(self, *row_sets) -> list[tuple[np.ndarray, np.ndarray]]:

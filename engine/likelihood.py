@@ -251,7 +251,7 @@ def area(view: ModelView, obs: Observation, sigma: float, *, measure: str = "pix
     w = _scale(sigma) / obs.area**2
     r = s_a - obs.area
     a = view.visibility.gradient
-    nodes = np.flatnonzero(a.any(1))                       # the visible region's boundary nodes
+    nodes = np.flatnonzero((a[:, 0] != 0) | (a[:, 1] != 0))   # the visible region's boundary nodes
     dS = FRONT * (yield nodes, a[nodes], np.ones(nodes.size))[0]   # area_gradient, eq. 5–6
     H = 2 * w * np.outer(dS, dS)
     if second_order:

@@ -40,6 +40,10 @@ def triangle_indices(triangles, n: int) -> np.ndarray:
         raise ValueError(f"triangles must have shape (T, 3), got {triangles.shape}")
     if triangles.size and not np.issubdtype(triangles.dtype, np.integer):
         raise ValueError(f"triangles must be integer vertex indices, got dtype {triangles.dtype}")
-    if triangles.size and (triangles.min() < 0 or triangles.max() >= n):
+    if triangles.dtype == np.int32:     # one pass: as unsigned, negatives wrap past n
+        outside = triangles.size and triangles.view(np.uint32).max() >= n
+    else:
+        outside = triangles.size and (triangles.min() < 0 or triangles.max() >= n)
+    if outside:
         raise ValueError(f"triangles index vertices outside [0, {n})")
     return np.ascontiguousarray(triangles, np.int32)

@@ -24,7 +24,11 @@ def test_bool_mask_and_triangle_indices():
         with pytest.raises(ValueError, match="seeds must be"):
             bool_mask(bad, "seeds")
     assert triangle_indices([[0, 1, 2]], 3).dtype == np.int32
+    for dtype in (np.int32, np.int64, np.int16):
+        for bad in ([[0, 1, 3]], [[0, -1, 2]]):
+            with pytest.raises(ValueError, match="outside"):
+                triangle_indices(np.array(bad, dtype), 3)
     with pytest.raises(ValueError, match="outside"):
-        triangle_indices([[0, 1, 3]], 3)
+        triangle_indices(np.array([[0, 1, 2**32 + 1]]), 3)   # would wrap to 1 as int32
     with pytest.raises(ValueError, match="integer"):
         triangle_indices([[0.0, 1, 2]], 3)

@@ -51,9 +51,11 @@ def frames(model: BodyModel, cam: Camera, n: int):
 
 def evaluate(model: BodyModel, cam: Camera, obs: lk.Observation, x, cols) -> Evaluation:
     """One evaluation of fit_frame's default energy: render, area, attraction, penetration."""
-    view = lk.view_model(model, x, cam, cols)
-    terms = (lk.area(view, obs, lk.SIGMA["area"]), lk.attraction(view, obs, lk.SIGMA["attraction"]),
-             non_penetration(model, x, model.kinematics(x), cols))
+    kin = model.kinematics(x)
+    view = lk.view_model(model, x, cam, cols, kin)
+    terms = (*lk.evaluate(view, obs, {"area": (lk.SIGMA["area"], {}),
+                                      "attraction": (lk.SIGMA["attraction"], {})}).values(),
+             non_penetration(model, x, kin, cols))
     return Evaluation(sum(t.energy for t in terms), sum(t.gradient for t in terms),
                       sum(t.hessian for t in terms))
 
