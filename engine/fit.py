@@ -149,13 +149,13 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
         x = full(xe)
         k = cols.size
         energy, g, H, parts = 0.0, np.zeros(k), np.zeros((k, k)), {}
-        contributions, points, masks = [], [], []
+        contributions, points, rasters = [], [], []
         kin = model.kinematics(x)
         for obs in observations:
             view = lk.view_model(model, x, obs.camera, cols, kin)
             contributions += lk.evaluate(view, obs, options).items()
             points.append(np.where(view.projection.in_front[:, None], view.projection.xy, 0.0))
-            masks.append(view.raster.mask)
+            rasters.append(view.raster)
         if penetration:
             contributions.append(("penetration", non_penetration(model, x, kin, cols)))
         if reference is not None:
@@ -167,7 +167,7 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
             g += term.gradient
             H += term.hessian
             parts[name] = parts.get(name, 0.0) + term.energy
-        return Evaluation(energy, g, H, parts, np.concatenate(points), masks)
+        return Evaluation(energy, g, H, parts, np.concatenate(points), rasters)
 
     t_opt = time.perf_counter()
     res = minimize(evaluate, x0[cols], lo[cols], hi[cols], max_iterations=max_iterations,
@@ -176,7 +176,7 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
                    callback=callback)
     t_opt = time.perf_counter() - t_opt
     x = full(res.x)
-    masks = res.evaluation.detail   # rendered at res.x by its evaluation
+    masks = [raster.mask for raster in res.evaluation.detail]   # rendered at res.x by its evaluation
     score = float(np.mean([iou(mask, o.silhouette) for mask, o in zip(masks, observations)]))
     timings = {"fields_ms": 1e3 * t_fields, "optimize_ms": 1e3 * t_opt,
                "evaluations": len(res.history) + 1,

@@ -243,7 +243,7 @@ def area(view: ModelView, obs: Observation, sigma: float, *, measure: str = "pix
     Hessian stay those of eq. 4–7.
     """
     if measure == "pixels":
-        s_a = float(np.count_nonzero(view.raster.mask))
+        s_a = float(view.raster.covered)
     elif measure == "triangles":
         s_a = model_area(view)
     else:
@@ -349,7 +349,7 @@ def explanation(view: ModelView, obs: Observation, sigma: float, *, max_pixels: 
     """
     k = view.n_columns
     px = obs.pixels
-    missed = px[~view.raster.mask[px[:, 1], px[:, 0]]]
+    missed = px[~view.raster.covers(px[:, 0], px[:, 1])]
     nodes = np.flatnonzero(view.projection.in_front)
     if missed.size == 0 or nodes.size == 0:
         return Term.zero(k)

@@ -24,26 +24,65 @@ from .checks import real_array, triangle_indices
 __all__ = ["Raster", "rasterize", "triangle_pixel_area", "signed_area"]
 
 
-@dataclass
+@dataclass(frozen=True)
 class Raster:
-    """The frame and z buffers of one rasterisation.
+    """The frame and z buffers of one rasterisation, kept on the box that can hold surface.
 
     Attributes
     ----------
-    depth : float32 (H, W)
-        Camera-frame ``z`` of the nearest surface at each pixel centre, ``+inf``
-        where no triangle covers the pixel.
-    triangle_id : int32 (H, W)
-        Index of the triangle that owns ``depth`` at each pixel, ``-1`` where empty.
+    shape : (H, W)
+        The image size.
+    box : (y0, y1, x0, x1)
+        The rows ``y0:y1`` and columns ``x0:x1`` outside which no triangle
+        covers a pixel (the projected vertices' bounding box, clipped to the image).
+    box_depth : float32 (y1 - y0, x1 - x0)
+        Camera-frame ``z`` of the nearest surface at each pixel centre of the
+        box, ``+inf`` where no triangle covers the pixel.
+    box_id : int32 (y1 - y0, x1 - x0)
+        Index of the triangle that owns ``box_depth``, ``-1`` where empty.
+
+    ``depth``, ``triangle_id`` and ``mask`` are the same buffers on the
+    whole image, formed when first asked.
     """
 
-    depth: np.ndarray
-    triangle_id: np.ndarray
+    shape: tuple
+    box: tuple
+    box_depth: np.ndarray
+    box_id: np.ndarray
+
+    def _whole(self, box_values, empty) -> np.ndarray:
+        out = np.full(self.shape, empty, box_values.dtype)
+        y0, y1, x0, x1 = self.box
+        out[y0:y1, x0:x1] = box_values
+        return out
+
+    @cached_property
+    def depth(self) -> np.ndarray:
+        """float32 (H, W): ``box_depth`` on the whole image."""
+        return self._whole(self.box_depth, np.inf)
+
+    @cached_property
+    def triangle_id(self) -> np.ndarray:
+        """int32 (H, W): ``box_id`` on the whole image."""
+        return self._whole(self.box_id, -1)
 
     @cached_property
     def mask(self) -> np.ndarray:
         """bool (H, W): pixels covered by at least one triangle (the model silhouette)."""
-        return self.triangle_id >= 0
+        return self._whole(self.box_id >= 0, False)
+
+    @cached_property
+    def covered(self) -> int:
+        """How many pixels a triangle covers: ``mask.sum()``."""
+        return int(np.count_nonzero(self.box_id >= 0))
+
+    def covers(self, x, y) -> np.ndarray:
+        """bool: is pixel (x, y) covered? For integer arrays inside the image."""
+        y0, y1, x0, x1 = self.box
+        inside = (x >= x0) & (x < x1) & (y >= y0) & (y < y1)
+        out = np.zeros(inside.shape, bool)
+        out[inside] = self.box_id[y[inside] - y0, x[inside] - x0] >= 0
+        return out
 
 
 # --------------------------------------------------------------------------- kernels
@@ -223,7 +262,7 @@ def rasterize(xy, depth, triangles, shape, *, near: float = 1e-3, cull: int = 0)
     -------
     Raster
         ``depth`` (float32, ``+inf`` where empty) and ``triangle_id`` (int32, ``-1``
-        where empty).
+        where empty), held on the vertices' box (``box_depth``, ``box_id``).
 
     Raises
     ------
@@ -256,7 +295,9 @@ def rasterize(xy, depth, triangles, shape, *, near: float = 1e-3, cull: int = 0)
 
     The key buffer is allocated once per ``shape`` and reused: the decoding pass,
     run over the bounding box of the vertices only, clears it again. Calls
-    are therefore not thread-safe.
+    are therefore not thread-safe. The result keeps that box only (a whole
+    640 x 480 pair of buffers costs more to fill than the kernel takes to
+    draw a body), and forms whole-image buffers when asked.
     """
     if not near > 0 or not np.isfinite(near):
         raise ValueError(f"near must be a positive finite number, got {near}")
@@ -270,8 +311,7 @@ def rasterize(xy, depth, triangles, shape, *, near: float = 1e-3, cull: int = 0)
     triangles = triangle_indices(triangles, len(xy))
     runtime.ensure()
     keys = _key_buffer((height, width))
-    out_depth = np.full((height, width), np.inf, np.float32)
-    out_id = np.full((height, width), -1, np.int32)
+    box = (0, 0, 0, 0)
     if len(triangles):
         _raster(np.ascontiguousarray(xy, np.float32), np.ascontiguousarray(depth, np.float32),
                 np.ascontiguousarray(triangles, np.int32), float(near), float(cull), keys)
@@ -285,8 +325,12 @@ def rasterize(xy, depth, triangles, shape, *, near: float = 1e-3, cull: int = 0)
         y0, y1 = int(np.clip(y0, 0, height)), int(np.clip(y1, 0, height))
         x0, x1 = int(np.clip(x0, 0, width)), int(np.clip(x1, 0, width))
         if y1 > y0 and x1 > x0:
-            _decode(keys[y0:y1, x0:x1], out_depth[y0:y1, x0:x1], out_id[y0:y1, x0:x1])
-    return Raster(out_depth, out_id)
+            box = (y0, y1, x0, x1)
+    y0, y1, x0, x1 = box
+    out_depth = np.empty((y1 - y0, x1 - x0), np.float32)
+    out_id = np.empty((y1 - y0, x1 - x0), np.int32)
+    _decode(keys[y0:y1, x0:x1], out_depth, out_id)
+    return Raster((height, width), box, out_depth, out_id)
 
 
 def triangle_pixel_area(raster: Raster, n_triangles: int) -> np.ndarray:
@@ -304,7 +348,7 @@ def triangle_pixel_area(raster: Raster, n_triangles: int) -> np.ndarray:
         Summed, it equals ``raster.mask.sum()``.
     """
     n_triangles = int(n_triangles)
-    ids = raster.triangle_id
+    ids = raster.box_id
     owned = ids[ids >= 0]
     if owned.size and owned.max() >= n_triangles:
         raise ValueError(f"raster holds triangle id {owned.max()} >= n_triangles={n_triangles}")

@@ -25,13 +25,14 @@ __all__ = ["Incidence", "Visibility", "incidence", "visible_area", "visible_node
 
 
 @ti.func
-def _node_visible(zbuf: F32[2], xy: F64[2], z: F64[1], scale: ti.f32, near: ti.f64, n: ti.i32) -> ti.u8:
+def _node_visible(zbuf: F32[2], y0: ti.i32, x0: ti.i32, xy: F64[2], z: F64[1], scale: ti.f32, near: ti.f64,
+                  n: ti.i32) -> ti.u8:
     """The farthest z-buffer depth of node n's four surrounding pixel centres
-    (outside the image: +inf) against its own depth; see :func:`visible_nodes`."""
+    (outside the buffer's box at (x0, y0): +inf) against its own depth; see :func:`visible_nodes`."""
     height, width = zbuf.shape[0], zbuf.shape[1]
     inf = ti.math.inf
-    fx, cx = ti.floor(xy[n, 0]), ti.ceil(xy[n, 0])
-    fy, cy = ti.floor(xy[n, 1]), ti.ceil(xy[n, 1])
+    fx, cx = ti.floor(xy[n, 0]) - x0, ti.ceil(xy[n, 0]) - x0
+    fy, cy = ti.floor(xy[n, 1]) - y0, ti.ceil(xy[n, 1]) - y0
     far = ti.f32(-inf)
     for a in ti.static(range(2)):
         for b in ti.static(range(2)):
@@ -47,20 +48,22 @@ def _node_visible(zbuf: F32[2], xy: F64[2], z: F64[1], scale: ti.f32, near: ti.f
 
 @runtime.lean
 @ti.kernel
-def _visible(zbuf: F32[2], xy: F64[2], z: F64[1], scale: ti.f32, near: ti.f64, out: U8[1]):
+def _visible(zbuf: F32[2], y0: ti.i32, x0: ti.i32, xy: F64[2], z: F64[1], scale: ti.f32, near: ti.f64,
+             out: U8[1]):
     for n in range(z.shape[0]):
-        out[n] = _node_visible(zbuf, xy, z, scale, near, n)
+        out[n] = _node_visible(zbuf, y0, x0, xy, z, scale, near, n)
 
 
 @runtime.lean
 @ti.kernel
-def _visible_area(zbuf: F32[2], xy: F64[2], z: F64[1], scale: ti.f32, near: ti.f64, tri: I32[2],
+def _visible_area(zbuf: F32[2], y0: ti.i32, x0: ti.i32, xy: F64[2], z: F64[1], scale: ti.f32, near: ti.f64,
+                  tri: I32[2],
                   start: I32[1], corner: I32[2], node_vis: U8[1], tri_vis: U8[1],
                   tri_area: F64[1], grad: F64[2]):
     """Three passes, each parallel: nodes (visibility), triangles (V_t, signed area),
     nodes again (∂S/∂r_n gathered over the node's visible incident triangles)."""
     for n in range(z.shape[0]):
-        node_vis[n] = _node_visible(zbuf, xy, z, scale, near, n)
+        node_vis[n] = _node_visible(zbuf, y0, x0, xy, z, scale, near, n)
     for t in range(tri.shape[0]):
         i0, i1, i2 = tri[t, 0], tri[t, 1], tri[t, 2]
         v = node_vis[i0] & node_vis[i1] & node_vis[i2]
@@ -119,11 +122,14 @@ def _scale(tol: float) -> float:
     return float(np.float32(1.0 + tol))
 
 
-def _zbuffer(raster: Raster) -> np.ndarray:
-    zbuf = raster.depth
+def _zbuffer(raster: Raster) -> tuple[np.ndarray, int, int]:
+    """The raster's box of depths and its corner (y0, x0); an empty box as one empty pixel."""
+    zbuf = raster.box_depth
     if zbuf.dtype != np.float32 or zbuf.ndim != 2:
-        raise ValueError(f"raster.depth must be a float32 (H, W) array, got {zbuf.dtype} {zbuf.shape}")
-    return np.ascontiguousarray(zbuf)
+        raise ValueError(f"raster.box_depth must be a float32 2-D array, got {zbuf.dtype} {zbuf.shape}")
+    if zbuf.size == 0:
+        return np.full((1, 1), np.inf, np.float32), 0, 0
+    return np.ascontiguousarray(zbuf), int(raster.box[0]), int(raster.box[2])
 
 
 def visible_nodes(raster: Raster, xy, depth, *, tol: float = 1e-2, near: float = 0.0) -> np.ndarray:
@@ -163,11 +169,11 @@ def visible_nodes(raster: Raster, xy, depth, *, tol: float = 1e-2, near: float =
     xy = real_array(xy, "xy", (None, 2))
     depth = real_array(depth, "depth", (len(xy),))
     scale = _scale(tol)
-    zbuf = _zbuffer(raster)
+    zbuf, y0, x0 = _zbuffer(raster)
     out = np.empty(len(xy), np.uint8)
     if len(xy):
         runtime.ensure()
-        _visible(zbuf, xy, depth, scale, float(near), out)
+        _visible(zbuf, y0, x0, xy, depth, scale, float(near), out)
     return out.view(bool)
 
 
@@ -201,11 +207,11 @@ def visible_area(raster: Raster, xy, depth, triangles, *, incident: Incidence | 
     if incident.start.shape != (n + 1,) or incident.corner.shape != (triangles.size, 3):
         raise ValueError("incident does not belong to these triangles")
     scale = _scale(tol)
-    zbuf = _zbuffer(raster)
+    zbuf, y0, x0 = _zbuffer(raster)
     node_vis, tri_vis = np.zeros(n, np.uint8), np.zeros(len(triangles), np.uint8)
     tri_area, grad = np.zeros(len(triangles)), np.zeros((n, 2))
     if n:
         runtime.ensure()
-        _visible_area(zbuf, xy, depth, scale, float(near), triangles.reshape(-1, 3), incident.start, incident.corner,
-                      node_vis, tri_vis, tri_area, grad)
+        _visible_area(zbuf, y0, x0, xy, depth, scale, float(near), triangles.reshape(-1, 3), incident.start,
+                      incident.corner, node_vis, tri_vis, tri_area, grad)
     return Visibility(node_vis.view(bool), tri_vis.view(bool), float(tri_area.sum()), grad)

@@ -200,3 +200,17 @@ def test_cull_skips_one_winding_only():
         assert np.array_equal(R.rasterize(xy, z, tri, (24, 24), cull=-int(sign)).mask, full)
     with pytest.raises(ValueError, match="cull"):
         R.rasterize(xy, z, ccw, (24, 24), cull=2)
+
+
+def test_the_box_holds_every_covered_pixel(body):
+    xy, z, tri, r = body
+    y0, y1, x0, x1 = r.box
+    assert r.box_depth.shape == r.box_id.shape == (y1 - y0, x1 - x0)
+    assert r.covered == r.mask.sum() == r.mask[y0:y1, x0:x1].sum() > 0
+    np.testing.assert_array_equal(r.triangle_id[y0:y1, x0:x1], r.box_id)
+    rng = np.random.default_rng(0)
+    xs, ys = rng.integers(0, SHAPE[1], 5000), rng.integers(0, SHAPE[0], 5000)
+    np.testing.assert_array_equal(r.covers(xs, ys), r.mask[ys, xs])
+    off = R.rasterize(xy + 10 * SHAPE[1], z, tri, SHAPE)      # wholly outside the image
+    assert off.covered == 0 and off.box_depth.size == 0 and not off.mask.any()
+    assert not off.covers(xs, ys).any() and np.isinf(off.depth).all()
