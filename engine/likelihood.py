@@ -65,7 +65,7 @@ _BLUR_PX = 2.0
 #: silhouette pixel; beyond it the sampler continues D as its value at the
 #: box's edge plus the distance to the edge, an upper bound of the true D
 #: that still pulls towards the silhouette, at a third of the full image's cost.
-FIELD_MARGIN = 64
+FIELD_MARGIN = 32
 
 
 @dataclass(frozen=True)
@@ -280,13 +280,13 @@ def _sampled(view: ModelView, field: Field, hessian: bool = False):
     node is in front. Nodes where the field vanishes (inside the silhouette, for
     D) add nothing to a term or its derivatives and are dropped here.
     """
-    nodes = np.flatnonzero(view.projection.in_front)
+    front, xy = view.projection.in_front, view.projection.xy
+    nodes = np.flatnonzero(front)
     if nodes.size == 0:
         return None
-    value, grad, hess = field.sample(view.projection.xy[nodes], hessian=hessian)
-    keep = value != 0
-    return (nodes[keep], value[keep], grad[keep], hess[keep] if hessian else None,
-            1.0 / view.projection.in_front.size)
+    value, grad, hess = field.sample(xy if nodes.size == front.size else xy[nodes], hessian=hessian)
+    keep = np.flatnonzero(value)
+    return (nodes[keep], value[keep], grad[keep], hess[keep] if hessian else None, 1.0 / front.size)
 
 
 def _squared(view: ModelView, field: Field, sigma: float) -> Term:

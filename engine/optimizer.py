@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
+from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
 #: What :attr:`OptimizeResult.status` can say.
 STATUS = {
@@ -274,7 +275,8 @@ def _moved(old: Evaluation, new: Evaluation) -> float:
     """The largest displacement of the evaluations' points (inf when either has none)."""
     if old.points is None or new.points is None or old.points.shape != new.points.shape:
         return np.inf
-    return float(np.sqrt(np.max(np.sum((new.points - old.points) ** 2, axis=-1))))
+    d = (new.points - old.points).reshape(-1, old.points.shape[-1])
+    return float(np.sqrt(np.max(np.einsum("ij,ij->i", d, d), initial=0.0)))
 
 
 def _free(x, g, lower, upper) -> np.ndarray:
@@ -294,9 +296,10 @@ def _bounded_step(H, G, w, lam, x, free, lower, upper) -> np.ndarray:
     d = np.zeros_like(x)
     for _ in range(3):
         held = ~move
-        rhs = -(G[move] + H[np.ix_(move, held)] @ d[held])
-        chol = np.linalg.cholesky(H[np.ix_(move, move)] + np.diag(lam * w[move]))
-        d[move] = np.linalg.solve(chol.T, np.linalg.solve(chol, rhs))
+        rhs = -(G[move] + H[np.ix_(move, held)] @ d[held]) if held.any() else -G
+        A = H[np.ix_(move, move)] if held.any() else H.copy()
+        A[np.diag_indices_from(A)] += lam * w[move]
+        d[move] = cho_solve(cho_factor(A, check_finite=False), rhs, check_finite=False)
         target = np.clip(x + d, lower, upper)
         hit = move & (target != x + d)
         d = target - x
@@ -324,7 +327,7 @@ def _step(ev: Evaluation, x, free, lower, upper, lam, scaling, lam_max, xtol):
     while lam <= lam_max:
         try:
             d = _bounded_step(H, G, w, lam, x, free, lower, upper)
-        except np.linalg.LinAlgError:
+        except LinAlgError:
             lam *= 10.0
             continue
         if np.linalg.norm(d) <= xtol * (xtol + xnorm):
