@@ -64,7 +64,8 @@ _BLUR_PX = 2.0
 #: (clipped to the image). It is exact there, since the box holds every
 #: silhouette pixel; beyond it the sampler continues D as its value at the
 #: box's edge plus the distance to the edge, an upper bound of the true D
-#: that still pulls towards the silhouette, at a third of the full image's cost.
+#: that still pulls towards the silhouette, at a fifth of the full image's cost
+#: (640 × 480, a person-sized silhouette; 64 px gave the same tracked demo at 1.5× the cost).
 FIELD_MARGIN = 32
 
 
