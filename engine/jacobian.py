@@ -19,11 +19,10 @@ With c = C_iᵀ b and the wrench s = (p_i × c, c), a row is A = sᵀ T_g, so
 those sums become per-part sums of s and s sᵀ (6 and 6×6 numbers; one kernel
 launch for several sets of rows) followed by one product with the T_g:
 O(N·36 + G·K²) work and no (N, 2, K) array (3.3 MB for the default body) to
-write and read back. Shape parameters x_d
-deform their part, which no twist describes: when they are among the
-columns, their columns come as dense ``extra`` columns and the sums use
-explicit rows. ``dense`` is the explicit (N, 2, K) array, for tests,
-benchmarks and the second-order area term.
+write and read back. Shape parameters x_d deform their part, which no twist
+describes: when they are among the columns, their columns come as dense
+``extra`` columns and the sums use explicit rows. ``dense`` is the explicit
+(N, 2, K) array, for tests, benchmarks and the second-order area term.
 """
 
 from __future__ import annotations
@@ -43,6 +42,13 @@ def _wrenches(points, C, b) -> np.ndarray:
     return np.concatenate([np.cross(points, c), c], axis=1)
 
 
+def vjp_rows(a):
+    """The rows ``(nodes, b, r)`` whose gradient sum is Σ_i a_iᵀ J_i: the nodes where a (N, 2) is not zero."""
+    a = np.asarray(a, dtype=np.float64)
+    nodes = np.flatnonzero((a[:, 0] != 0) | (a[:, 1] != 0))
+    return nodes, a[nodes], np.ones(nodes.size)
+
+
 def twist_matrix(art: Articulation, twists) -> np.ndarray:
     """(G, 6, K) T_g: per group (part), the summed twist (ω, v0) that moves it, per column."""
     G, width = art.column.shape
@@ -60,7 +66,7 @@ class NodeJacobian:
 
     Parameters
     ----------
-    points : (N, 3) world nodes p_i, stored part after part (``part`` ascending).
+    points : (N, 3) world nodes p_i.
     camera : (N, 2, 3) C_i = ∂r/∂p (zero rows behind the near plane).
     part : (N,) int, the part of each node.
     twist : callable returning T_g (G, 6, K), per part the summed twist (ω, v0) of
@@ -104,9 +110,7 @@ class NodeJacobian:
 
     def vjp(self, a) -> np.ndarray:
         """(K,) Σ_i a_iᵀ J_i over all nodes, a (N, 2)."""
-        a = np.asarray(a, dtype=np.float64)
-        nodes = np.flatnonzero((a[:, 0] != 0) | (a[:, 1] != 0))   # e.g. the area's: its boundary nodes
-        return self.normal_equations((nodes, a[nodes], np.ones(nodes.size)))[0][0]
+        return self.normal_equations(vjp_rows(a))[0][0]
 
     def normal_equations(self, *row_sets) -> list[tuple[np.ndarray, np.ndarray]]:
         """Per row set ``(nodes, b, r)``: g = Σ_m r_m A_m and H = Σ_m A_mᵀ A_m, A_m = b_mᵀ J_i(m).
@@ -117,13 +121,15 @@ class NodeJacobian:
         """
         sets = [(np.asarray(n), np.asarray(b, dtype=np.float64), np.asarray(r, dtype=np.float64))
                 for n, b, r in row_sets]
+        if not sets:
+            return []
         if self.extra is not None:
             return [gauss_newton(self.rows(n, b), r) for n, b, r in sets]
         G, K = self.twist.shape[0], self.n_columns
-        block = np.concatenate([i * G + self.part[n] for i, (n, _, _) in enumerate(sets)]) if sets else []
+        block = np.concatenate([i * G + self.part[n] for i, (n, _, _) in enumerate(sets)])
         order = np.argsort(block, kind="stable")
         nodes, b, r = (np.concatenate([s[k] for s in sets])[order] for k in range(3))
-        start = np.searchsorted(np.asarray(block)[order], np.arange(len(sets) * G + 1))
+        start = np.searchsorted(block[order], np.arange(len(sets) * G + 1))
         w, Q = wrench_blocks(self.points, self.camera, nodes, b, r, start)
         T = self.twist.reshape(G * 6, K)
         return [(w[i * G:(i + 1) * G].ravel() @ T,

@@ -43,7 +43,7 @@ from silpose.kernels import Raster, Visibility, accumulate, distance_transform, 
 
 from .body import BodyModel
 from .camera import Camera
-from .jacobian import NodeJacobian
+from .jacobian import NodeJacobian, vjp_rows
 from .projection import ModelProjection, project_model
 from .render import rasterize_nodes
 
@@ -251,9 +251,8 @@ def area(view: ModelView, obs: Observation, sigma: float, *, measure: str = "pix
         raise ValueError(f"area measure must be 'pixels' or 'triangles', got {measure!r}")
     w = _scale(sigma) / obs.area**2
     r = s_a - obs.area
-    a = view.visibility.gradient
-    nodes = np.flatnonzero((a[:, 0] != 0) | (a[:, 1] != 0))   # the visible region's boundary nodes
-    dS = FRONT * (yield nodes, a[nodes], np.ones(nodes.size))[0]   # area_gradient, eq. 5–6
+    # area_gradient (eq. 5–6), through the visible region's boundary nodes (elsewhere ∂S/∂r_i = 0)
+    dS = FRONT * (yield vjp_rows(view.visibility.gradient))[0]
     H = 2 * w * np.outer(dS, dS)
     if second_order:
         H += 2 * w * r * area_second_order(view)

@@ -124,7 +124,9 @@ def lean(kernel):
             kinds.append("uint" if a in (ti.u8, ti.u16, ti.u32, ti.u64) else "int")
         else:
             kinds.append("array")
-    slots = [(i, (n,), kind) for n, (i, kind) in enumerate((i, k) for i, k in enumerate(kinds) if k != "template")]
+    # (argument position, launch-context index, kind): templates are compiled in, not passed
+    passed = [i for i, kind in enumerate(kinds) if kind != "template"]
+    slots = [(i, (n,), kinds[i]) for n, i in enumerate(passed)]
     compiled: dict = {}  # signature → (Taichi runtime, its compiled kernel)
 
     def signature(args):
@@ -145,7 +147,7 @@ def lean(kernel):
         entry = compiled.get(key)
         if entry is None or entry[0] is not runtime:
             kernel(*args)
-            if key is not None and None not in key:
+            if key is not None and not any(k is None for k in key):
                 compiled[key] = (runtime, primal.compiled_kernels[primal.ensure_compiled(*args)])
             return
         ctx = entry[1].make_launch_context()
