@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
-from scipy.linalg import LinAlgError, cho_factor, cho_solve
+from scipy.linalg import LinAlgError, lapack
 
 #: What :attr:`OptimizeResult.status` can say.
 STATUS = {
@@ -284,6 +284,19 @@ def _free(x, g, lower, upper) -> np.ndarray:
     return ~(((x <= lower) & (g > 0)) | ((x >= upper) & (g < 0)))
 
 
+def _cholesky_solve(A, b) -> np.ndarray:
+    """x with A x = b for a symmetric positive definite A, by LAPACK (potrf, potrs); else LinAlgError."""
+    if b.size == 0:
+        return np.zeros(0)
+    factor, info = lapack.dpotrf(A, lower=True)
+    if info != 0:
+        raise LinAlgError("the damped system is not positive definite")
+    x, info = lapack.dpotrs(factor, b, lower=True)
+    if info != 0:
+        raise LinAlgError(f"potrs failed (info {info})")
+    return x
+
+
 def _bounded_step(H, G, w, lam, x, free, lower, upper) -> np.ndarray:
     """δ solving ``(H + λW) δ = −g`` on the free parameters, kept in the box.
 
@@ -299,7 +312,7 @@ def _bounded_step(H, G, w, lam, x, free, lower, upper) -> np.ndarray:
         rhs = -(G[move] + H[np.ix_(move, held)] @ d[held]) if held.any() else -G
         A = H[np.ix_(move, move)] if held.any() else H.copy()
         A[np.diag_indices_from(A)] += lam * w[move]
-        d[move] = cho_solve(cho_factor(A, check_finite=False), rhs, check_finite=False)
+        d[move] = _cholesky_solve(A, rhs)
         target = np.clip(x + d, lower, upper)
         hit = move & (target != x + d)
         d = target - x
