@@ -49,8 +49,8 @@ def project_model(model: BodyModel, params, camera: Camera, *, columns=None, jac
     ``columns`` are parameter indices (default: ``model.estimated``);
     ``kinematics`` may pass ``model.kinematics(params)`` when the caller has it.
     The Jacobian comes as factors (:class:`~silpose.engine.jacobian.NodeJacobian`);
-    ``dense`` also forms the (N, 2, K) array at once, in the same kernel launch
-    (otherwise ``jacobian.dense`` forms it when first asked).
+    ``dense`` also computes the (N, 2, K) array, ``jacobian.dense``, in the same
+    kernel launch as the projection (otherwise it is computed when first asked).
     """
     x = model.check(params)
     cols = np.flatnonzero(model.estimated) if columns is None else np.asarray(columns, dtype=int)
@@ -83,8 +83,6 @@ def project_model(model: BodyModel, params, camera: Camera, *, columns=None, jac
 
     factors = NodeJacobian(verts, C, model.vertex_part, lambda: twist_matrix(art, kin.twists), extra=extra,
                            dense=dense_jacobian)
-    if J is not None:
-        factors.dense  # noqa: B018  (formed now, in the same launch)
     return ModelProjection(verts, xy, depth, depth > camera.near, factors, cols)
 
 

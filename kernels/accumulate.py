@@ -15,8 +15,8 @@ For an articulated body the J_i need not be formed: a node p of a rigid part
 has ``J_i = C_i [-[p]x  I] T`` with C_i the camera's 2 x 3 Jacobian and T the
 part's twists, so a row ``b^T J_i`` is ``s^T T`` with the wrench
 ``s = (p x c, c)``, ``c = C_i^T b``. :func:`wrench_blocks` sums ``r s`` and
-``s s^T`` per part (6 and 6 x 6 blocks), one Taichi thread per part; the
-caller finishes with one small product per part.
+``s s^T`` per block of rows on one part (6 and 6 x 6 numbers), one Taichi
+thread per block; the caller finishes with one small product per part.
 """
 
 import numpy as np
@@ -213,7 +213,7 @@ def gauss_newton(J, r, w=None):
 @runtime.lean
 @ti.kernel
 def _wrench_blocks(points: F64[2], C: F64[3], node: I32[1], brw: F64[2], start: I32[1], out: F64[2]):
-    """Part g sums rows start[g] .. start[g+1]-1 serially, in order: out[g] = [Σ r s | Σ s sᵀ (6 × 6)]."""
+    """Block g sums rows start[g] .. start[g+1]-1 serially, in order: out[g] = [Σ r s | Σ s sᵀ (6 × 6)]."""
     ti.loop_config(block_dim=1)
     for g in range(out.shape[0]):
         acc = ti.Vector.zero(ti.f64, 6)
@@ -235,8 +235,8 @@ def _wrench_blocks(points: F64[2], C: F64[3], node: I32[1], brw: F64[2], start: 
                 out[g, 6 + 6 * i + j] = Q[i, j]
 
 
-def wrench_blocks(points, C, nodes, b, r, part_start):
-    """Per-part sums of the wrenches of rows ``b_m^T J_i(m)`` of an articulated body.
+def wrench_blocks(points, C, nodes, b, r, block_start):
+    """Per-block sums of the wrenches of rows ``b_m^T J_i(m)`` of an articulated body.
 
     Parameters
     ----------
@@ -245,26 +245,27 @@ def wrench_blocks(points, C, nodes, b, r, part_start):
     C : float (N, 2, 3)
         Camera Jacobians dr_i/dp at them.
     nodes : int (M,)
-        The point of each row, grouped by part: the rows of part g are
-        ``part_start[g] .. part_start[g + 1] - 1``.
+        The point of each row, grouped into blocks of rows whose points move
+        with one rigid part (a part, or a part for one set of rows): the rows
+        of block g are ``block_start[g] .. block_start[g + 1] - 1``.
     b : float (M, 2)
         Image direction of each row.
     r : float (M,)
         Residual of each row.
-    part_start : int (G + 1,)
+    block_start : int (G + 1,)
 
     Returns
     -------
     w : float64 (G, 6)
-        ``sum r_m s_m`` per part, with ``s = (p x c, c)`` and ``c = C^T b``.
+        ``sum r_m s_m`` per block, with ``s = (p x c, c)`` and ``c = C^T b``.
     Q : float64 (G, 6, 6)
-        ``sum s_m s_m^T`` per part.
+        ``sum s_m s_m^T`` per block.
 
     Notes
     -----
-    With T_g (6 x K) part g's twists, ``g = sum_g T_g^T w_g`` and
+    With T_g (6 x K) the twists of block g's part, ``g = sum_g T_g^T w_g`` and
     ``H = sum_g T_g^T Q_g T_g`` are the Gauss-Newton gradient and Hessian of
-    ``1/2 sum r_m^2`` for rows ``A_m = s_m^T T_g``. One thread per part, rows
+    ``1/2 sum r_m^2`` for rows ``A_m = s_m^T T_g``. One thread per block, rows
     summed in order: the result does not depend on the thread count.
     """
     X = real_array(points, "points", ("N", 3), finite=False)
@@ -274,9 +275,9 @@ def wrench_blocks(points, C, nodes, b, r, part_start):
     brw = np.empty((m, 3))
     brw[:, :2] = real_array(b, "b", (m, 2), finite=False)
     brw[:, 2] = real_array(r, "r", (m,), finite=False)
-    start = np.ascontiguousarray(part_start, dtype=np.int32)
+    start = np.ascontiguousarray(block_start, dtype=np.int32)
     if start.ndim != 1 or start.size < 1 or start[0] != 0 or start[-1] != m or np.any(np.diff(start) < 0):
-        raise ValueError(f"part_start must rise from 0 to the {m} rows")
+        raise ValueError(f"block_start must rise from 0 to the {m} rows")
     if m and (node.min() < 0 or node.max() >= len(X)):
         raise ValueError(f"nodes index points outside [0, {len(X)})")
     out = np.zeros((start.size - 1, 42))

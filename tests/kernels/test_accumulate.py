@@ -99,12 +99,12 @@ def test_single_non_finite_entry_detected(which, bad):
                                rtol=1e-12, atol=1e-12)
 
 
-def _wrench_ref(points, C, nodes, b, r, part_start):
-    """Per part, Σ r s and Σ s sᵀ with s = (p × Cᵀb, Cᵀb), row by row."""
-    G = len(part_start) - 1
+def _wrench_ref(points, C, nodes, b, r, block_start):
+    """Per block, Σ r s and Σ s sᵀ with s = (p × Cᵀb, Cᵀb), row by row."""
+    G = len(block_start) - 1
     w, Q = np.zeros((G, 6)), np.zeros((G, 6, 6))
     for g in range(G):
-        for m in range(part_start[g], part_start[g + 1]):
+        for m in range(block_start[g], block_start[g + 1]):
             c = C[nodes[m]].T @ b[m]
             s = np.r_[np.cross(points[nodes[m]], c), c]
             w[g] += r[m] * s
@@ -127,7 +127,7 @@ def test_wrench_blocks_match_a_row_by_row_sum(n, m, parts, seed):
 def test_wrench_blocks_bad_input():
     points, C = np.zeros((3, 3)), np.zeros((3, 2, 3))
     ok = (points, C, [0, 1], np.zeros((2, 2)), np.zeros(2), [0, 2])
-    with pytest.raises(ValueError, match="part_start"):
+    with pytest.raises(ValueError, match="block_start"):
         wrench_blocks(*ok[:5], [0, 1])
     with pytest.raises(ValueError, match="nodes"):
         wrench_blocks(points, C, [0, 3], *ok[3:])
