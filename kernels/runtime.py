@@ -102,8 +102,8 @@ def lean(kernel):
     (C-contiguous arrays by pointer and shape, scalars by value): 100 µs for
     the same launch. An argument of any other kind (a non-contiguous array,
     a Taichi ndarray) takes Taichi's path, as does a kernel with a return
-    value, or a Taichi without these internals (the wrapper is then the
-    kernel itself).
+    value; with a Taichi whose internals differ (no ``compiled_kernels``, or
+    launch calls that fail with AttributeError or TypeError) every call does.
     """
     primal = getattr(kernel, "_primal", None)
     if primal is None or not hasattr(primal, "compiled_kernels") or primal.return_type is not None:
@@ -141,16 +141,25 @@ def lean(kernel):
                 key.append("#" if isinstance(a, (int, float, np.number)) else None)
         return tuple(key)
 
+    usable = [True]      # False once these internals turn out to differ (another Taichi)
+
     def launch(*args):
         runtime = impl.get_runtime()          # a new one after ti.reset / ti.init
-        key = signature(args) if len(args) == len(kinds) else None
+        key = signature(args) if usable[0] and len(args) == len(kinds) else None
         entry = compiled.get(key)
         if entry is None or entry[0] is not runtime:
             kernel(*args)
             if key is not None and not any(k is None for k in key):
                 compiled[key] = (runtime, primal.compiled_kernels[primal.ensure_compiled(*args)])
             return
-        ctx = entry[1].make_launch_context()
+        try:
+            _set_and_launch(runtime.prog, entry[1], args)
+        except (AttributeError, TypeError):   # Taichi's own path from now on
+            usable[0] = False
+            kernel(*args)
+
+    def _set_and_launch(prog, entry, args):
+        ctx = entry.make_launch_context()
         for i, index, kind in slots:
             a = args[i]
             if kind == "array":     # the shape without the element's (a vector dtype's) dimensions
@@ -162,8 +171,7 @@ def lean(kernel):
                 ctx.set_arg_int(index, int(a))
             else:
                 ctx.set_arg_uint(index, int(a))
-        prog = runtime.prog
-        prog.launch_kernel(prog.compile_kernel(prog.config(), prog.get_device_caps(), entry[1]), ctx)
+        prog.launch_kernel(prog.compile_kernel(prog.config(), prog.get_device_caps(), entry), ctx)
 
     launch.__wrapped__ = kernel
     launch.__doc__ = kernel.__doc__

@@ -61,3 +61,33 @@ def test_lean_launches_match_taichis_own():
         _axpy(out, x, v, idx, 0.5, 2, False)
     with pytest.raises(Exception, match="(?i)dtype|type"):
         _axpy(np.zeros(7, np.float32), x, v, idx, 0.5, 2, False)
+
+
+def test_lean_falls_back_when_the_internals_differ():
+    rng = np.random.default_rng(1)
+    x, v, idx = rng.normal(size=(5, 3)), rng.normal(size=(5, 2)), rng.integers(0, 9, 5).astype(np.int32)
+
+    @runtime.lean
+    @ti.kernel
+    def axpy(out: F64[1], x: F64[2], v: ti.types.ndarray(dtype=_V2, ndim=1), idx: I32[1],
+             a: ti.f64, k: ti.i32, twice: ti.template()):
+        for n in range(out.shape[0]):
+            out[n] += a * x[n, 1] + v[n][0] + k * idx[n]
+
+    out = np.zeros(5)
+    axpy(out, x, v, idx, 1.0, 1, False)                      # compiles, through Taichi
+    primal = axpy.__wrapped__._primal
+    kernel_cls = type(next(iter(primal.compiled_kernels.values())))
+    original, calls = kernel_cls.make_launch_context, []
+
+    def first_fails(self):          # the lean launch's call fails, Taichi's own then works
+        calls.append(1)
+        if len(calls) == 1:
+            raise AttributeError("another Taichi")
+        return original(self)
+
+    with mock.patch.object(kernel_cls, "make_launch_context", first_fails):
+        axpy(out, x, v, idx, 1.0, 1, False)
+        axpy(out, x, v, idx, 1.0, 1, False)                  # no longer lean: Taichi's path
+    assert len(calls) == 3
+    np.testing.assert_allclose(out, 3 * _reference(x, v, idx, 1.0, 1, False), rtol=1e-15)
