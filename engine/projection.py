@@ -55,21 +55,17 @@ def project_model(model: BodyModel, params, camera: Camera, *, columns=None, jac
     x = model.check(params)
     cols = np.flatnonzero(model.estimated) if columns is None else np.asarray(columns, dtype=int)
     kin = kinematics or model.kinematics(x)
-    verts = model.mesh(x, kin).vertices
     cam = (camera.fx, camera.fy, camera.cx, camera.cy, camera.R, camera.t)
     art = model.articulation(cols)
 
-    def articulated():
-        return project_articulated(verts, *cam, articulation=art, twists=kin.twists, near=camera.near)
+    def articulated(with_jacobian):      # the mesh A(x_a, x_i, D_p) placed and projected in one kernel
+        return project_articulated(model.local_nodes(x).reshape(-1, 3), kin.rotation, kin.origin, *cam,
+                                   articulation=art, twists=kin.twists, near=camera.near,
+                                   jacobian=with_jacobian)
 
+    verts, xy, depth, C, J = articulated(jacobian and dense)
     if not jacobian:
-        p = camera.project(verts)
-        return ModelProjection(verts, p.xy, p.depth, p.in_front, None, cols)
-    if dense:
-        xy, depth, C, J = articulated()
-    else:
-        p = camera.project(verts, jacobian=True)
-        xy, depth, C, J = p.xy, p.depth, p.jacobian, None
+        return ModelProjection(verts, xy, depth, depth > camera.near, None, cols)
     shape = np.flatnonzero((cols >= model.shape_slice.start) & (cols < model.shape_slice.stop))
     extra = None
     if shape.size:
@@ -78,7 +74,7 @@ def project_model(model: BodyModel, params, camera: Camera, *, columns=None, jac
             extra[:, :, k] = _shape_column(model, x, kin, C, cols[k])
 
     def dense_jacobian():
-        full = articulated()[3] if J is None else J
+        full = articulated(True)[4] if J is None else J
         return full if extra is None else full + extra
 
     factors = NodeJacobian(verts, C, model.vertex_part, lambda: twist_matrix(art, kin.twists), extra=extra,

@@ -6,11 +6,12 @@ maps to ``c = R X + t`` and to the pixel ``(fx c_x/c_z + cx, fy c_y/c_z + cy)``.
 A point p of an articulated chain moved by a twist (ω, v0), i.e. with
 velocity ω × p + v0, has the image derivative C (ω × p + v0) with
 C = ∂r/∂p the 2×3 projection Jacobian (paper eq. 12–13 need these J_i).
-:func:`project_articulated` evaluates r_i and J_i for every point and every
-twist whose subtree holds the point, in one kernel parallel over points; the
-twists that fill one column of one group's points are summed beforehand (the
-velocity is linear in them), so each Jacobian entry is written once. Which
-twists move which points (:func:`articulation`) is built once per point set.
+:func:`project_articulated` places every point of a rigid group by its
+group's frame, projects it and evaluates J_i for every twist whose subtree
+holds the point, in one kernel parallel over points; the twists that fill
+one column of one group's points are summed beforehand (the velocity is
+linear in them), so each Jacobian entry is written once. Which twists move
+which points (:func:`articulation`) is built once per point set.
 """
 
 from dataclasses import dataclass
@@ -62,29 +63,34 @@ def _project(X: F64[2], cam: F64[1], want_jacobian: ti.i32, xy: F64[2], depth: F
 
 @runtime.lean
 @ti.kernel
-def _project_articulated(X: F64[2], coef: F64[1], point_group: I32[1], column: I32[2],
-                         xy: F64[2], depth: F64[1], C: F64[3], J: F64[3]):
-    """``column[g]``: how many Jacobian columns group g's twists fill, then those columns;
+def _project_articulated(local: F64[2], frame: F64[2], coef: F64[1], point_group: I32[1], column: I32[2],
+                         X: F64[2], xy: F64[2], depth: F64[1], C: F64[3], J: F64[3], jacobian: ti.template()):
+    """Point n of group g is ``frame[g]`` (3×4, row-major: R | o) applied to ``local[n]``.
+    ``column[g]``: how many Jacobian columns group g's twists fill, then those columns;
     ``coef``: the camera (17 values, see :func:`_pinhole`), then per group g and slot j
     the summed twist (ω, v0) of the column ``column[g, 1 + j]``. A point writes its
-    camera Jacobian to C and visits only its group's columns of J, writing each once;
-    the rest of J stays zero."""
+    world position, image point and camera Jacobian, and (``jacobian``) visits only
+    its group's columns of J, writing each once; the rest of J stays zero."""
     slots = column.shape[1] - 1
-    for n in range(X.shape[0]):
+    for n in range(local.shape[0]):
+        g = point_group[n]
+        for i in ti.static(range(3)):
+            X[n, i] = (frame[g, 4 * i] * local[n, 0] + frame[g, 4 * i + 1] * local[n, 1]
+                       + frame[g, 4 * i + 2] * local[n, 2] + frame[g, 4 * i + 3])
         Cn = _pinhole(X, n, coef, xy, depth)
         for r, j in ti.static(ti.ndrange(2, 3)):
             C[n, r, j] = Cn[r, j]
-        px, py, pz = X[n, 0], X[n, 1], X[n, 2]
-        g = point_group[n]
-        for j in range(column[g, 0]):
-            col = column[g, 1 + j]
-            b = 17 + 6 * (g * slots + j)
-            wx, wy, wz = coef[b], coef[b + 1], coef[b + 2]
-            vx = wy * pz - wz * py + coef[b + 3]
-            vy = wz * px - wx * pz + coef[b + 4]
-            vz = wx * py - wy * px + coef[b + 5]
-            for r in ti.static(range(2)):
-                J[n, r, col] = Cn[r, 0] * vx + Cn[r, 1] * vy + Cn[r, 2] * vz
+        if ti.static(jacobian):
+            px, py, pz = X[n, 0], X[n, 1], X[n, 2]
+            for j in range(column[g, 0]):
+                col = column[g, 1 + j]
+                b = 17 + 6 * (g * slots + j)
+                wx, wy, wz = coef[b], coef[b + 1], coef[b + 2]
+                vx = wy * pz - wz * py + coef[b + 3]
+                vy = wz * px - wx * pz + coef[b + 4]
+                vz = wx * py - wy * px + coef[b + 5]
+                for r in ti.static(range(2)):
+                    J[n, r, col] = Cn[r, 0] * vx + Cn[r, 1] * vy + Cn[r, 2] * vz
 
 
 @dataclass(frozen=True)
@@ -161,38 +167,48 @@ def pinhole_project(points, fx, fy, cx, cy, R, t, *, near=1e-3, jacobian=False):
     return xy, depth, (J if jacobian else None)
 
 
-def project_articulated(points, fx, fy, cx, cy, R, t, *, articulation: Articulation, twists, near=1e-3):
-    """Pinhole projection of articulated points and their parameter Jacobians.
+def project_articulated(local, rotation, origin, fx, fy, cx, cy, R, t, *, articulation: Articulation, twists,
+                        near=1e-3, jacobian: bool = True):
+    """World points of rigid groups, their pinhole projection, and their parameter Jacobians.
 
     Parameters
     ----------
-    points : (N, 3) float
-        World points p.
+    local : (N, 3) float
+        Each point in its group's frame (``articulation.point_group``).
+    rotation, origin : (G, 3, 3), (G, 3) float
+        The groups' frames: point n of group g is at ``rotation[g] @ local[n] + origin[g]``.
     fx, fy, cx, cy, R, t
         The camera (see :func:`pinhole_project`).
     articulation : Articulation
         Which twists move which points, into which column (:func:`articulation`).
     twists : (6, T) float
         (ω, v0) of each twist.
+    jacobian : bool
+        Also J (else ``None``, and no (N, 2, K) array is made).
 
     Returns
     -------
-    xy (N, 2), depth (N,), C (N, 2, 3) = ∂xy_n/∂X (0 at or behind ``near``) and
-    J (N, 2, K) with ``J[n, :, k] = ∂xy_n/∂θ_k``.
+    X (N, 3) world points, xy (N, 2), depth (N,), C (N, 2, 3) = ∂xy_n/∂X (0 at or
+    behind ``near``) and J (N, 2, K) with ``J[n, :, k] = ∂xy_n/∂θ_k``.
     """
-    X = real_array(points, "points", ("N", 3), finite=False)
+    P = real_array(local, "local", ("N", 3), finite=False)
     art = articulation
-    if X.shape[0] != art.point_group.shape[0]:
-        raise ValueError(f"points must have the articulation's {art.point_group.shape[0]} rows, got {X.shape[0]}")
+    if P.shape[0] != art.point_group.shape[0]:
+        raise ValueError(f"local must have the articulation's {art.point_group.shape[0]} rows, got {P.shape[0]}")
+    groups = art.column.shape[0]
+    rotation = real_array(rotation, "rotation", (groups, 3, 3), finite=False)
+    origin = real_array(origin, "origin", (groups, 3), finite=False)
+    frame = np.concatenate([rotation, origin[:, :, None]], axis=2).reshape(groups, 12)
     twists = np.asarray(twists, dtype=np.float64)
     if twists.shape != (6, art.n_twists):
         raise ValueError(f"twists must have shape (6, {art.n_twists}), got {twists.shape}")
     motion = np.zeros((art.n_twists + 1, 6))                            # row T: the zero twist
     motion[:-1] = twists.T
     coef = np.concatenate([_camera(fx, fy, cx, cy, R, t, near), motion.take(art.twist, 0).sum(1).ravel()])
-    n, k = X.shape[0], art.n_columns
-    xy, depth, C, J = np.empty((n, 2)), np.empty(n), np.empty((n, 2, 3)), np.zeros((n, 2, max(k, 1)))
+    n, k = P.shape[0], art.n_columns
+    X, xy, depth, C = np.empty((n, 3)), np.empty((n, 2)), np.empty(n), np.empty((n, 2, 3))
+    J = np.zeros((n, 2, max(k, 1)) if jacobian else (1, 2, 1))
     if n:
         runtime.ensure()
-        _project_articulated(X, coef, art.point_group, art.column, xy, depth, C, J)
-    return xy, depth, C, J[:, :, :k]
+        _project_articulated(P, frame, coef, art.point_group, art.column, X, xy, depth, C, J, bool(jacobian))
+    return X, xy, depth, C, (J[:, :, :k] if jacobian else None)
