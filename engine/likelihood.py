@@ -37,9 +37,9 @@ from functools import cached_property, wraps
 
 import cv2
 import numpy as np
-from scipy.spatial import cKDTree
 
-from silpose.kernels import Raster, Visibility, accumulate, distance_transform, sample_field, visible_area
+from silpose.kernels import (Raster, Visibility, accumulate, distance_transform, nearest_points, sample_field,
+                             visible_area)
 
 from .body import BodyModel
 from .camera import Camera
@@ -342,8 +342,9 @@ def inside(view: ModelView, obs: Observation, sigma: float) -> Term:
 def explanation(view: ModelView, obs: Observation, sigma: float, *, max_pixels: int = 4000) -> Term:
     """Ours: (1/2σ²) (1/S_g) Σ_b |r_n(b) − b|² over silhouette pixels b the model misses.
 
-    n(b) is the visible model node nearest to b (exact, sub-pixel: a k-d tree
-    of the nodes' image points). The gradient moves the model's visible
+    n(b) is the model node in front of the camera nearest to b (exact, sub-pixel:
+    :func:`~silpose.kernels.nearest_points` over the nodes' image points; among
+    equidistant nodes the lowest-numbered). The gradient moves the model's visible
     boundary towards the unexplained silhouette; Gauss–Newton H = Σ J_nᵀ J_n.
     At most ``max_pixels`` pixels are used (a regular subsample, reweighted).
     """
@@ -355,8 +356,7 @@ def explanation(view: ModelView, obs: Observation, sigma: float, *, max_pixels: 
         return Term.zero(k)
     stride = max(1, int(np.ceil(len(missed) / max_pixels)))
     missed = missed[::stride]
-    tree = cKDTree(view.projection.xy[nodes], balanced_tree=False, compact_nodes=False)  # faster to build
-    node = nodes[tree.query(missed)[1]]
+    node = nodes[nearest_points(view.projection.xy[nodes], missed)[0]]
     r = view.projection.xy[node] - missed                         # (M, 2) residual vectors
     g, H = yield np.repeat(node, 2), np.tile(np.eye(2), (node.size, 1)), r.ravel()  # rows x, y per pixel
     w = _scale(sigma) * stride / obs.area

@@ -1,12 +1,14 @@
-"""Benchmarks of the rasteriser, the field sampler and the accumulator (suite ``kernels``).
+"""Benchmarks of the rasteriser, the field sampler, the accumulator and the nearest-point search (suite ``kernels``).
 
 Peers: ``cv2.fillConvexPoly`` per triangle (coverage only, no depth; OpenCV fills
 edge-inclusive, so its mask is ~0.5 px fatter all round) for
 :func:`~silpose.kernels.raster.rasterize`; ``scipy.ndimage.map_coordinates``
 (cubic B-spline, value only) for :func:`~silpose.kernels.sample.sample_field`;
-``np.einsum`` for :func:`~silpose.kernels.accumulate.accumulate`.
+``np.einsum`` for :func:`~silpose.kernels.accumulate.accumulate`; scipy's ``cKDTree`` for
+:func:`~silpose.kernels.nearest.nearest_points`.
 """
 
+import cv2
 import numpy as np
 
 from silpose.engine.fit import iou
@@ -184,3 +186,35 @@ def accumulate_rows(quick: bool) -> list[Row]:
         "np.einsum(optimize=True)": peer,
     }, repeats=3 if quick else 15,
         accuracy={"silpose.accumulate": {"max_rel_diff_vs_einsum": rel}})
+
+
+@suite("kernels")
+def nearest_rows(quick: bool) -> list[Row]:
+    """The explanation term's query: nearest projected node for every silhouette pixel outside the model."""
+    from silpose.kernels import nearest_points, rasterize
+
+    xy, z, tri = body_mesh()
+    covered = rasterize(xy, z, tri, SHAPE).mask
+    grown = cv2.dilate(covered.astype(np.uint8), np.ones((9, 9), np.uint8)) > 0   # 4 px wider all round
+    qy, qx = np.nonzero(grown & ~covered)
+    queries = np.stack([qx, qy], 1).astype(np.float64)
+
+    def kd_tree():
+        try:
+            from scipy.spatial import cKDTree
+        except ImportError as exc:
+            raise Skip("scipy not installed") from exc
+        return cKDTree(xy, balanced_tree=False, compact_nodes=False).query(queries)
+
+    ours = nearest_points(xy, queries)
+    try:
+        ref = kd_tree()
+        accuracy = {"max_distance_diff_vs_kdtree": float(np.abs(ours[1] - ref[0]).max()),
+                    "same_node_share": float(np.mean(ours[0] == ref[1]))}
+    except Skip:
+        accuracy = {}
+    return compare("kernels", "nearest node per pixel", f"{len(xy)} nodes, {len(queries)} pixels", {
+        "silpose.nearest_points": lambda: nearest_points(xy, queries),
+        "scipy cKDTree (build + query)": kd_tree,
+    }, repeats=3 if quick else 15, accuracy={"silpose.nearest_points": accuracy},
+        notes={"silpose.nearest_points": "grid of 4 px cells, exact; what the explanation term runs"})
