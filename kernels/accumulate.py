@@ -214,7 +214,7 @@ def gauss_newton(J, r, w=None):
 @ti.kernel
 def _wrench_blocks(points: F64[2], C: F64[3], node: I32[1], brw: F64[2], start: I32[1], out: F64[2]):
     """Block g sums rows start[g] .. start[g+1]-1 serially, in order: out[g] = [Σ r s | Σ s sᵀ (6 × 6)]."""
-    ti.loop_config(block_dim=1)
+    ti.loop_config(serialize=runtime.SERIAL_SHORT_LOOPS)
     for g in range(out.shape[0]):
         acc = ti.Vector.zero(ti.f64, 6)
         Q = ti.Matrix.zero(ti.f64, 6, 6)

@@ -35,16 +35,20 @@ def _nearest(points: F64[2], queries: F64[2], grid: F64[1], dims: I32[1], start:
     a serial prefix sum, a scatter: cell c holds ``order[start[c]:start[c + 1]]``, in
     any order), then search each query's rings of cells."""
     nx, ny = dims[0], dims[1]
+    ti.loop_config(serialize=runtime.SERIAL_SHORT_LOOPS)
     for c in range(start.shape[0]):
         start[c] = 0
+    ti.loop_config(serialize=runtime.SERIAL_SHORT_LOOPS)
     for p in range(points.shape[0]):
         i, j = _cell(points[p, 0], points[p, 1], grid, dims)
         ti.atomic_add(start[j * nx + i + 1], 1)
     ti.loop_config(serialize=True)
     for c in range(nx * ny):
         start[c + 1] += start[c]
+    ti.loop_config(serialize=runtime.SERIAL_SHORT_LOOPS)
     for c in range(nx * ny):
         cursor[c] = start[c]
+    ti.loop_config(serialize=runtime.SERIAL_SHORT_LOOPS)
     for p in range(points.shape[0]):
         i, j = _cell(points[p, 0], points[p, 1], grid, dims)
         order[ti.atomic_add(cursor[j * nx + i], 1)] = p

@@ -72,6 +72,7 @@ def _project_articulated(local: F64[2], frame: F64[2], coef: F64[1], point_group
     world position, image point and camera Jacobian, and (``jacobian``) visits only
     its group's columns of J, writing each once; the rest of J stays zero."""
     slots = column.shape[1] - 1
+    ti.loop_config(serialize=runtime.SERIAL_SHORT_LOOPS)
     for n in range(local.shape[0]):
         g = point_group[n]
         for i in ti.static(range(3)):

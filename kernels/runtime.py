@@ -37,6 +37,14 @@ _ARCHES = {
 
 _state: dict = {}
 
+#: Whether the kernels run their short loops (a few thousand cheap iterations:
+#: visibility, sampling, projection, the per-part sums) on one thread. :func:`init`
+#: sets it, True on the CPU, before any kernel compiles. There a parallel loop
+#: costs its thread-pool dispatch (about 35 µs on 2 cores) and, this short, gains
+#: nothing from a second core: serial, a fit frame took 45–47 ms instead of 48–51
+#: (three runs each). On a GPU they stay parallel.
+SERIAL_SHORT_LOOPS = True
+
 
 def init(arch: str | None = None, threads: int | None = None, *, debug: bool = False,
          blas_threads: int | None = 1) -> str:
@@ -67,6 +75,8 @@ def init(arch: str | None = None, threads: int | None = None, *, debug: bool = F
         threadpoolctl.threadpool_limits(blas_threads, user_api="blas")
     _state.update(requested=name, arch=str(ti.lang.impl.current_cfg().arch).split(".")[-1],
                   threads=threads or os.cpu_count())
+    global SERIAL_SHORT_LOOPS
+    SERIAL_SHORT_LOOPS = _state["arch"] in ("x64", "arm64")
     return _state["arch"]
 
 

@@ -33,6 +33,7 @@ def _sample(field: F32[2], pts: F64[2], hessian: ti.template(),
             val: F64[1], grad: F64[2],
             hess: F64[3]):
     height, width = field.shape[0], field.shape[1]
+    ti.loop_config(serialize=runtime.SERIAL_SHORT_LOOPS)
     for n in range(pts.shape[0]):
         px, py = pts[n, 0], pts[n, 1]
         cx = ti.min(ti.max(px, 0.0), ti.cast(width - 1, ti.f64))

@@ -50,6 +50,7 @@ def _node_visible(zbuf: F32[2], y0: ti.i32, x0: ti.i32, xy: F64[2], z: F64[1], s
 @ti.kernel
 def _visible(zbuf: F32[2], y0: ti.i32, x0: ti.i32, xy: F64[2], z: F64[1], scale: ti.f32, near: ti.f64,
              out: U8[1]):
+    ti.loop_config(serialize=runtime.SERIAL_SHORT_LOOPS)
     for n in range(z.shape[0]):
         out[n] = _node_visible(zbuf, y0, x0, xy, z, scale, near, n)
 
@@ -62,8 +63,10 @@ def _visible_area(zbuf: F32[2], y0: ti.i32, x0: ti.i32, xy: F64[2], z: F64[1], s
                   tri_area: F64[1], grad: F64[2]):
     """Three passes, each parallel: nodes (visibility), triangles (V_t, signed area),
     nodes again (∂S/∂r_n gathered over the node's visible incident triangles)."""
+    ti.loop_config(serialize=runtime.SERIAL_SHORT_LOOPS)
     for n in range(z.shape[0]):
         node_vis[n] = _node_visible(zbuf, y0, x0, xy, z, scale, near, n)
+    ti.loop_config(serialize=runtime.SERIAL_SHORT_LOOPS)
     for t in range(tri.shape[0]):
         i0, i1, i2 = tri[t, 0], tri[t, 1], tri[t, 2]
         v = node_vis[i0] & node_vis[i1] & node_vis[i2]
@@ -73,6 +76,7 @@ def _visible_area(zbuf: F32[2], y0: ti.i32, x0: ti.i32, xy: F64[2], z: F64[1], s
             a = 0.5 * (xy[i0, 0] * (xy[i1, 1] - xy[i2, 1]) + xy[i1, 0] * (xy[i2, 1] - xy[i0, 1])
                        + xy[i2, 0] * (xy[i0, 1] - xy[i1, 1]))
         tri_area[t] = a
+    ti.loop_config(serialize=runtime.SERIAL_SHORT_LOOPS)
     for n in range(z.shape[0]):
         gx, gy = ti.f64(0.0), ti.f64(0.0)
         for k in range(start[n], start[n + 1]):

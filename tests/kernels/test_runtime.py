@@ -12,6 +12,7 @@ from silpose.kernels.arrays import F64, I32
 def test_one_initialisation_owns_the_threads():
     arch = runtime.init()                      # already initialised by conftest: a no-op
     assert arch == runtime.arch() and runtime.threads() >= 1
+    assert runtime.SERIAL_SHORT_LOOPS == (arch in ("x64", "arm64"))   # short loops serial on the CPU only
     # numpy's BLAS, the one silpose's matrix products run on (libraries loaded later keep theirs)
     blas = [p for p in threadpoolctl.threadpool_info() if p["user_api"] == "blas" and "numpy" in p["filepath"]]
     assert blas and all(p["num_threads"] == 1 for p in blas)
