@@ -93,7 +93,9 @@ def nearest_points(points, queries, *, cell: float = 4.0):
     queries : float (M, 2)
         E.g. silhouette pixels.
     cell : float
-        Side of the grid's cells, in the points' units.
+        Side of the grid's cells, in the points' units; widened when the
+        points spread so far that the grid would need more than about
+        4 N + 1024 cells (a point projected from near the camera, say).
 
     Returns
     -------
@@ -116,7 +118,10 @@ def nearest_points(points, queries, *, cell: float = 4.0):
     if not cell > 0:
         raise ValueError(f"cell must be positive, got {cell}")
     lo = np.array([P[:, 0].min(), P[:, 1].min()])
-    dims = (np.ceil((np.array([P[:, 0].max(), P[:, 1].max()]) - lo) / cell)).astype(np.int32) + 1
+    extent = np.array([P[:, 0].max(), P[:, 1].max()]) - lo
+    limit = 4 * len(P) + 1024          # cells at most about this many: far-flung points widen them
+    cell = max(float(cell), float(np.sqrt(extent[0] * extent[1] / limit)), float(extent.max() / limit))
+    dims = np.ceil(extent / cell).astype(np.int32) + 1
     cells = int(dims[0]) * int(dims[1])
     index, distance = np.empty(len(Q), np.int32), np.empty(len(Q))
     if len(Q):

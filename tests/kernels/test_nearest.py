@@ -47,3 +47,13 @@ def test_bad_input():
         nearest_points(np.zeros((2, 2)), np.zeros((1, 2)), cell=0)
     index, distance = nearest_points(np.zeros((2, 2)), np.zeros((0, 2)))
     assert index.shape == distance.shape == (0,)
+
+
+def test_a_far_flung_point_widens_the_cells_instead_of_the_grid():
+    rng = np.random.default_rng(2)
+    points = np.vstack([rng.uniform(0, 300, (2000, 2)), [[1e9, -1e9]]])   # one node projected from near the camera
+    queries = rng.uniform(-20, 320, (500, 2))
+    index, distance = nearest_points(points, queries)
+    ref_index, ref_distance = _brute(points, queries)
+    np.testing.assert_array_equal(index, ref_index)
+    np.testing.assert_allclose(distance, ref_distance, rtol=1e-12)
