@@ -15,8 +15,8 @@ For an articulated body the J_i need not be formed: a node p of a rigid part
 has ``J_i = C_i [-[p]x  I] T`` with C_i the camera's 2 x 3 Jacobian and T the
 part's twists, so a row ``b^T J_i`` is ``s^T T`` with the wrench
 ``s = (p x c, c)``, ``c = C_i^T b``. :func:`wrench_blocks` sums ``r s`` and
-``s s^T`` per block of rows on one part (6 and 6 x 6 numbers), one Taichi
-thread per block; the caller finishes with one small product per part.
+``s s^T`` per block of rows on one part (6 and 6 x 6 numbers), block by block
+(in parallel on a GPU); the caller finishes with one small product per part.
 """
 
 import numpy as np
@@ -265,8 +265,8 @@ def wrench_blocks(points, C, nodes, b, r, block_start):
     -----
     With T_g (6 x K) the twists of block g's part, ``g = sum_g T_g^T w_g`` and
     ``H = sum_g T_g^T Q_g T_g`` are the Gauss-Newton gradient and Hessian of
-    ``1/2 sum r_m^2`` for rows ``A_m = s_m^T T_g``. One thread per block, rows
-    summed in order: the result does not depend on the thread count.
+    ``1/2 sum r_m^2`` for rows ``A_m = s_m^T T_g``. Each block's rows are
+    summed in order by one thread: the result does not depend on the thread count.
     """
     X = real_array(points, "points", ("N", 3), finite=False)
     C = real_array(C, "C", (len(X), 2, 3), finite=False)
