@@ -390,19 +390,13 @@ class BodyModel:
     def point_jacobians(self, kin: Kinematics, points, point_part, columns) -> np.ndarray:
         """(S, 3, K) ∂p/∂x of world points rigidly attached to parts, for parameter ``columns``.
 
-        For a few points (the prior's spheres); the mesh nodes' image Jacobians
-        use the same twists in a kernel (:mod:`silpose.engine.projection`).
+        For a few points (the prior's spheres): ω_k × p + v_k from the twists
+        that move each point's part (:meth:`Articulation.twist_matrix`), the
+        same twists the mesh nodes' Jacobians use (:mod:`silpose.engine.projection`).
         """
         points = np.asarray(points, dtype=np.float64)
-        column_of = np.full(len(self.param_names), -1)
-        column_of[np.asarray(columns)] = np.arange(len(columns))
-        out = np.zeros((points.shape[0], 3, len(columns)))
-        tw = np.flatnonzero(column_of[kin.twist_param] >= 0)
-        w, v = kin.twists[:3, tw].T, kin.twists[3:, tw].T                   # (T, 3)
-        vel = np.cross(w[None], points[:, None]) + v[None]                  # (S, T, 3)
-        vel *= self.ancestors[np.asarray(point_part)][:, kin.twist_part[tw]][:, :, None]
-        np.add.at(out.transpose(0, 2, 1), (slice(None), column_of[kin.twist_param[tw]]), vel)
-        return out
+        T = self.articulation(columns).twist_matrix(kin.twists)[np.asarray(point_part)]   # (S, 6, K)
+        return np.cross(T[:, :3], points[:, :, None], axis=1) + T[:, 3:]
 
     # ------------------------------------------------------------------ geometry
     def local_nodes(self, params) -> np.ndarray:

@@ -33,7 +33,6 @@ from typing import Callable
 import numpy as np
 
 from silpose.kernels import gauss_newton, wrench_blocks
-from silpose.kernels.projection import Articulation
 
 
 def _wrenches(points, C, b) -> np.ndarray:
@@ -49,18 +48,6 @@ def vjp_rows(a):
     return nodes, a[nodes], np.ones(nodes.size)
 
 
-def twist_matrix(art: Articulation, twists) -> np.ndarray:
-    """(G, 6, K) T_g: per group (part), the summed twist (ω, v0) that moves it, per column."""
-    G, width = art.column.shape
-    motion = np.zeros((art.n_twists + 1, 6))                            # row T: the zero twist
-    motion[:-1] = np.asarray(twists).T
-    summed = motion.take(art.twist, 0).sum(1).reshape(G, width - 1, 6)
-    g, j = np.nonzero(np.arange(width - 1) < art.column[:, :1])
-    T = np.zeros((G, max(art.n_columns, 1), 6))
-    T[g, art.column[g, 1 + j]] = summed[g, j]
-    return T[:, :art.n_columns].transpose(0, 2, 1).copy()
-
-
 class NodeJacobian:
     """J_i of every node as C_i [−[p_i]× I] T_g(i) (+ dense columns for shape parameters).
 
@@ -70,7 +57,8 @@ class NodeJacobian:
     camera : (N, 2, 3) C_i = ∂r/∂p (zero rows behind the near plane).
     part : (N,) int, the part of each node.
     twist : callable returning T_g (G, 6, K), per part the summed twist (ω, v0) of
-        each column (:func:`twist_matrix`; formed when first needed).
+        each column (:meth:`~silpose.kernels.projection.Articulation.twist_matrix`;
+        formed when first needed).
     extra : (N, 2, K) or None: the columns no twist describes (zero elsewhere).
     dense : callable returning the explicit (N, 2, K) Jacobian.
     """

@@ -27,7 +27,7 @@ from silpose.kernels.projection import project_articulated
 from . import superquadric as sq
 from .body import BodyModel, Kinematics
 from .camera import Camera
-from .jacobian import NodeJacobian, twist_matrix
+from .jacobian import NodeJacobian
 
 
 @dataclass(frozen=True)
@@ -77,7 +77,7 @@ def project_model(model: BodyModel, params, camera: Camera, *, columns=None, jac
         full = articulated(True)[4] if J is None else J
         return full if extra is None else full + extra
 
-    factors = NodeJacobian(verts, C, model.vertex_part, lambda: twist_matrix(art, kin.twists), extra=extra,
+    factors = NodeJacobian(verts, C, model.vertex_part, lambda: art.twist_matrix(kin.twists), extra=extra,
                            dense=dense_jacobian)
     return ModelProjection(verts, xy, depth, depth > camera.near, factors, cols)
 

@@ -104,6 +104,26 @@ class Articulation:
     n_twists: int            # T
     n_columns: int           # K
 
+    def slot_twists(self, twists) -> np.ndarray:
+        """(G·A, 6): per group and slot, the sum of its twists (ω, v0), from ``twists`` (6, T)."""
+        twists = np.asarray(twists, dtype=np.float64)
+        if twists.shape != (6, self.n_twists):
+            raise ValueError(f"twists must have shape (6, {self.n_twists}), got {twists.shape}")
+        motion = np.zeros((self.n_twists + 1, 6))                        # row T: the zero twist
+        motion[:-1] = twists.T
+        return motion.take(self.twist, 0).sum(1)
+
+    def twist_matrix(self, twists) -> np.ndarray:
+        """(G, 6, K) T_g: the summed twist (ω, v0) that moves group g, per column (0 where none).
+
+        A point p of group g then has ∂p/∂θ_k = ω_k × p + v_k, the columns of T_g."""
+        G, width = self.column.shape
+        summed = self.slot_twists(twists).reshape(G, width - 1, 6)
+        g, j = np.nonzero(np.arange(width - 1) < self.column[:, :1])
+        T = np.zeros((G, max(self.n_columns, 1), 6))
+        T[g, self.column[g, 1 + j]] = summed[g, j]
+        return T[:, :self.n_columns].transpose(0, 2, 1).copy()
+
 
 def articulation(point_group, twist_group, moves, twist_column=None, n_columns=None) -> Articulation:
     """The static layout of :func:`project_articulated`: build it once per point and twist set.
@@ -200,12 +220,7 @@ def project_articulated(local, rotation, origin, fx, fy, cx, cy, R, t, *, articu
     rotation = real_array(rotation, "rotation", (groups, 3, 3), finite=False)
     origin = real_array(origin, "origin", (groups, 3), finite=False)
     frame = np.concatenate([rotation, origin[:, :, None]], axis=2).reshape(groups, 12)
-    twists = np.asarray(twists, dtype=np.float64)
-    if twists.shape != (6, art.n_twists):
-        raise ValueError(f"twists must have shape (6, {art.n_twists}), got {twists.shape}")
-    motion = np.zeros((art.n_twists + 1, 6))                            # row T: the zero twist
-    motion[:-1] = twists.T
-    coef = np.concatenate([_camera(fx, fy, cx, cy, R, t, near), motion.take(art.twist, 0).sum(1).ravel()])
+    coef = np.concatenate([_camera(fx, fy, cx, cy, R, t, near), art.slot_twists(twists).ravel()])
     n, k = P.shape[0], art.n_columns
     X, xy, depth, C = np.empty((n, 3)), np.empty((n, 2)), np.empty(n), np.empty((n, 2, 3))
     J = np.zeros((n, 2, max(k, 1)) if jacobian else (1, 2, 1))

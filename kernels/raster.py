@@ -226,9 +226,6 @@ def _decode(keys: np.ndarray, out_depth: np.ndarray, out_id: np.ndarray) -> None
     keys[...] = _EMPTY
 
 
-# --------------------------------------------------------------------------- checks
-
-
 # --------------------------------------------------------------------------- API
 
 
@@ -313,8 +310,7 @@ def rasterize(xy, depth, triangles, shape, *, near: float = 1e-3, cull: int = 0)
     keys = _key_buffer((height, width))
     box = (0, 0, 0, 0)
     if len(triangles):
-        _raster(np.ascontiguousarray(xy, np.float32), np.ascontiguousarray(depth, np.float32),
-                np.ascontiguousarray(triangles, np.int32), float(near), float(cull), keys)
+        _raster(xy.astype(np.float32), depth.astype(np.float32), triangles, float(near), float(cull), keys)
         # only the box around the vertices can hold keys, unless near-plane
         # clipping may have made new vertices: then decode everything
         if depth.min() >= near:
