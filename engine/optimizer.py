@@ -309,8 +309,8 @@ def _bounded_step(H, G, w, lam, x, free, lower, upper) -> np.ndarray:
     d = np.zeros_like(x)
     for _ in range(3):
         held = ~move
-        rhs = -(G[move] + H[np.ix_(move, held)] @ d[held]) if held.any() else -G
-        A = H[np.ix_(move, move)] if held.any() else H.copy()
+        rhs = -(G[move] + H[np.ix_(move, held)] @ d[held])
+        A = H[np.ix_(move, move)]
         A[np.diag_indices_from(A)] += lam * w[move]
         d[move] = _cholesky_solve(A, rhs)
         target = np.clip(x + d, lower, upper)
