@@ -10,10 +10,10 @@ with C_i = ∂r/∂p the camera's 2×3 Jacobian at p_i and T_g (6×K) the twists
 that move part g, one column per parameter (zero for parameters that do not
 move it). The likelihood only needs products with the J_i:
 
-* ``vjp``: Σ_i a_iᵀ J_i over all nodes (the area gradient, eq. 5–6);
 * ``normal_equations``: the Gauss–Newton sums g = Σ_m r_m A_m and
   H = Σ_m A_mᵀ A_m over rows A_m = b_mᵀ J_i(m) (the attraction, eq. 12–13,
-  and the explanation term).
+  and the explanation term); with the rows of :func:`vjp_rows`, g is
+  Σ_i a_iᵀ J_i over all nodes (the area gradient, eq. 5–6).
 
 With c = C_iᵀ b and the wrench s = (p_i × c, c), a row is A = sᵀ T_g, so
 those sums become per-part sums of s and s sᵀ (6 and 6×6 numbers; one kernel
@@ -95,10 +95,6 @@ class NodeJacobian:
             E = self.extra[nodes]
             A += E[:, 0] * b[:, :1] + E[:, 1] * b[:, 1:]
         return A
-
-    def vjp(self, a) -> np.ndarray:
-        """(K,) Σ_i a_iᵀ J_i over all nodes, a (N, 2)."""
-        return self.normal_equations(vjp_rows(a))[0][0]
 
     def normal_equations(self, *row_sets) -> list[tuple[np.ndarray, np.ndarray]]:
         """Per row set ``(nodes, b, r)``: g = Σ_m r_m A_m and H = Σ_m A_mᵀ A_m, A_m = b_mᵀ J_i(m).

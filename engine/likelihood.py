@@ -209,11 +209,6 @@ def model_area(view: ModelView) -> float:
     return FRONT * view.visibility.area
 
 
-def area_gradient(view: ModelView) -> np.ndarray:
-    """dS_a/dx, eq. 5–6: Σ_i (∂S_a/∂r_i) J_i, the shoelace derivative through every node's J_i."""
-    return FRONT * view.J.vjp(view.visibility.gradient)
-
-
 def area_second_order(view: ModelView) -> np.ndarray:
     """Σ_t ∂²S_t/∂x² of eq. 8 (through the J_i only; the shoelace is bilinear in x and y)."""
     tris = view.triangles[view.visibility.triangles]
@@ -251,7 +246,7 @@ def area(view: ModelView, obs: Observation, sigma: float, *, measure: str = "pix
         raise ValueError(f"area measure must be 'pixels' or 'triangles', got {measure!r}")
     w = _scale(sigma) / obs.area**2
     r = s_a - obs.area
-    # area_gradient (eq. 5–6), through the visible region's boundary nodes (elsewhere ∂S/∂r_i = 0)
+    # dS_a/dx, eq. 5–6: Σ_i (∂S_a/∂r_i) J_i, over the visible region's boundary nodes (elsewhere 0)
     dS = FRONT * (yield vjp_rows(view.visibility.gradient))[0]
     H = 2 * w * np.outer(dS, dS)
     if second_order:

@@ -6,6 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from silpose.engine import BodyModel, Camera, project_model
+from silpose.engine.jacobian import vjp_rows
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +40,8 @@ def test_products_match_the_dense_jacobian(model, seed, with_shape, m):
     scale = np.abs(D).max()
 
     a = rng.normal(size=(model.n_nodes, 2)) * (rng.uniform(size=(model.n_nodes, 1)) < 0.3)
-    np.testing.assert_allclose(J.vjp(a), a.ravel() @ D.reshape(-1, cols.size), rtol=0, atol=1e-9 * scale)
+    (g, _), = J.normal_equations(vjp_rows(a))
+    np.testing.assert_allclose(g, a.ravel() @ D.reshape(-1, cols.size), rtol=0, atol=1e-9 * scale)
 
     nodes = rng.integers(0, model.n_nodes, m)               # unsorted, with repeats
     b, r = rng.normal(size=(m, 2)), rng.normal(size=m)
