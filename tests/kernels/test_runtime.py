@@ -29,15 +29,22 @@ def test_bad_arch_requests():
 _V2 = ti.types.vector(2, ti.f64)
 
 
-@runtime.lean
-@ti.kernel
-def _axpy(out: F64[1], x: F64[2], v: ti.types.ndarray(dtype=_V2, ndim=1), idx: I32[1],
-          a: ti.f64, k: ti.i32, twice: ti.template()):
-    for n in range(out.shape[0]):
-        s = a * x[n, 1] + v[n][0] + k * idx[n]
-        if ti.static(twice):
-            s *= 2.0
-        out[n] += s
+def _axpy_kernel():
+    """A fresh lean kernel of every argument kind: arrays (one of vectors), scalars, a template."""
+    @runtime.lean
+    @ti.kernel
+    def axpy(out: F64[1], x: F64[2], v: ti.types.ndarray(dtype=_V2, ndim=1), idx: I32[1],
+             a: ti.f64, k: ti.i32, twice: ti.template()):
+        for n in range(out.shape[0]):
+            s = a * x[n, 1] + v[n][0] + k * idx[n]
+            if ti.static(twice):
+                s *= 2.0
+            out[n] += s
+
+    return axpy
+
+
+_axpy = _axpy_kernel()
 
 
 def _reference(x, v, idx, a, k, twice):
@@ -68,13 +75,7 @@ def test_lean_falls_back_when_the_internals_differ():
     rng = np.random.default_rng(1)
     x, v, idx = rng.normal(size=(5, 3)), rng.normal(size=(5, 2)), rng.integers(0, 9, 5).astype(np.int32)
 
-    @runtime.lean
-    @ti.kernel
-    def axpy(out: F64[1], x: F64[2], v: ti.types.ndarray(dtype=_V2, ndim=1), idx: I32[1],
-             a: ti.f64, k: ti.i32, twice: ti.template()):
-        for n in range(out.shape[0]):
-            out[n] += a * x[n, 1] + v[n][0] + k * idx[n]
-
+    axpy = _axpy_kernel()                                     # its own: the fallback is per kernel
     out = np.zeros(5)
     axpy(out, x, v, idx, 1.0, 1, False)                      # compiles, through Taichi
     primal = axpy.__wrapped__._primal
