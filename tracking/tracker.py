@@ -182,15 +182,14 @@ class Tracker:
             mode = "track"
             first = self._fit(target, prediction, fits, reference=prediction)
             best, restarts = first, 0
-            if self.failed(first) or first.iou < self.config.retry_iou:
+            if self.weak(first):
                 starts = self._perturbed(prediction, index)
                 if len(self.good) > 1:  # with one good frame the prediction is that pose
                     starts.append(self.good[-1][1])
-                best, restarts = first, 0
-                for s in starts:                       # until one is good enough; the best wins
+                for s in starts:                       # until one fits well; the best wins
                     res = self._fit(target, s, fits, reference=prediction)
                     best, restarts = max(best, res, key=_iou_key), restarts + 1
-                    if not self.failed(best) and best.iou >= self.config.retry_iou:
+                    if not self.weak(best):
                         break
             recovered = best is not first
         else:
@@ -247,6 +246,10 @@ class Tracker:
         if len(self.energies) >= 3:
             return res.energy > self.config.energy_jump * max(statistics.median(self.energies), 1e-9)
         return False
+
+    def weak(self, res: FitResult) -> bool:
+        """Failed, or an IoU below ``retry_iou``: worth the restarts."""
+        return self.failed(res) or res.iou < self.config.retry_iou
 
     def _fit(self, target: Observation, init, fits: list, iterations: int | None = None, *,
              reference=None) -> FitResult:
