@@ -73,7 +73,7 @@ def residuals(model: BodyModel, cam: Camera, obs: lk.Observation, x) -> np.ndarr
     if lk.ATTRACTION_POWER != 2:
         raise ValueError("these residuals assume the squared attraction (ATTRACTION_POWER = 2)")
     proj = project_model(model, x, cam, jacobian=False)
-    covered = rasterize(proj.xy, proj.depth, model.triangles, cam.shape, near=cam.near).mask.sum()
+    covered = rasterize(proj.xy, proj.depth, model.triangles, cam.shape, near=cam.near).covered
     d = np.zeros(model.n_nodes)
     d[proj.in_front] = obs.distance.sample(proj.xy[proj.in_front])[0]
     kin = model.kinematics(x)
