@@ -18,6 +18,7 @@ import numpy as np
 from . import likelihood as lk
 from .body import BodyModel
 from .camera import Camera
+from .metrics import iou
 from .optimizer import Evaluation, minimize
 from .prior import SIGMA_REFERENCE, non_penetration, reference_pull, rest_prior
 
@@ -59,11 +60,6 @@ def _observation(camera: Camera, silhouette) -> lk.Observation:
             raise ValueError("an Observation passed as a silhouette must be of the same camera")
         return silhouette
     return lk.Observation(camera, silhouette)
-
-
-def iou(a: np.ndarray, b: np.ndarray) -> float:
-    union = np.logical_or(a, b).sum()
-    return float(np.logical_and(a, b).sum() / union) if union else 1.0
 
 
 def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attraction"), *,

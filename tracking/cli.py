@@ -11,8 +11,7 @@ import os
 import sys
 
 
-class UserError(Exception):
-    """A problem with the user's input, reported as one line."""
+from silpose.errors import UserError
 
 
 # ----------------------------------------------------------------------------- render
@@ -76,7 +75,7 @@ def cmd_bench(args) -> int:
 def cmd_smooth(args) -> int:
     import cv2
 
-    from silpose.engine.fit import iou as fit_iou
+    from silpose.engine.metrics import iou
     from silpose.engine.skeleton import skeleton_smoothing, smoothing_panel
 
     image = cv2.imread(args.image, cv2.IMREAD_GRAYSCALE)
@@ -84,10 +83,10 @@ def cmd_smooth(args) -> int:
         raise UserError(f"cannot read image {args.image!r}")
     mask = image > 127
     result = skeleton_smoothing(mask, args.threshold)
-    iou = fit_iou(mask, result.smoothed)
+    overlap = iou(mask, result.smoothed)
     if not cv2.imwrite(args.output, smoothing_panel(result, mask)):
         raise UserError(f"cannot write image {args.output!r}")
-    print(f"threshold {result.threshold:.2f} px; IoU raw->smoothed {iou:.4f}; wrote {args.output}")
+    print(f"threshold {result.threshold:.2f} px; IoU raw->smoothed {overlap:.4f}; wrote {args.output}")
     return 0
 
 
@@ -184,6 +183,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     except (UserError, ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        param = getattr(exc, "param", None)
+        if param and msg.startswith(param):  # the library names its parameter, the user typed a flag
+            msg = "--" + param.replace("_", "-") + msg[len(param):]
         print(f"silpose: error: {msg}", file=sys.stderr)
         return 2
 

@@ -12,7 +12,7 @@ import json
 import sys
 from typing import Iterable
 
-from .cli import UserError
+from silpose.errors import UserError
 
 __all__ = ["register"]
 

@@ -21,7 +21,7 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
-from .cli import UserError
+from silpose.errors import UserError
 
 __all__ = ["FOLDER_FPS", "IMAGE_SUFFIXES", "Frame", "FolderSource", "VideoSource", "open_source"]
 
@@ -50,9 +50,9 @@ class _Range:
 
     def __init__(self, start: int, frames: int | None):
         if not isinstance(start, int) or start < 0:
-            raise UserError(f"--start must be a whole number >= 0, got {start!r}")
+            raise UserError(f"start must be a whole number >= 0, got {start!r}", param="start")
         if frames is not None and (not isinstance(frames, int) or frames < 1):
-            raise UserError(f"--frames must be a whole number >= 1, got {frames!r}")
+            raise UserError(f"frames must be a whole number >= 1, got {frames!r}", param="frames")
         self.start, self.frames = start, frames
 
     def count(self, total: int | None) -> int | None:
@@ -64,7 +64,7 @@ class _Range:
 
     def beyond_end(self, name: str, total: int | None) -> UserError:
         of = f" ({total} frames)" if total is not None else ""
-        return UserError(f"--start {self.start} is beyond the end of {name}{of}")
+        return UserError(f"start {self.start} is beyond the end of {name}{of}", param="start")
 
 
 class VideoSource:

@@ -43,12 +43,13 @@ import numpy as np
 from silpose.engine import BodyModel, Camera, draw_overlay, render_silhouette
 from silpose.engine.fit import FitResult, fit_frame
 from silpose.engine.likelihood import Observation
+from silpose.engine.metrics import pose_errors
 from silpose.engine.silhouette import SilhouetteExtractor, Subject, smooth_silhouette
 
-from .cli import UserError
+from silpose.errors import UserError
 from .log import FrameRecord, Joint, Part, RunLog
 
-__all__ = ["Step", "Summary", "Tracker", "TrackerConfig", "default_camera", "pose_errors", "track"]
+__all__ = ["Step", "Summary", "Tracker", "TrackerConfig", "default_camera", "track"]
 
 D = math.pi / 180
 
@@ -310,25 +311,6 @@ class Tracker:
                 x[self.model.index["root_ty"]] -= self.model.mesh(x).vertices[:, 1].min()  # feet down
                 out.append(x)
         return out
-
-
-# ----------------------------------------------------------------------------- accuracy
-def pose_errors(model: BodyModel, params, camera: Camera, truth_params, truth_joints) -> dict:
-    """Errors of a pose against the truth: mean joint error in the image (px) and in 3D (mm),
-    and the mean absolute error of the articulation angles (°, the root's rotation excluded).
-
-    The joints are the kinematic tree's 17 (root, spine, neck, skull, shoulders,
-    elbows, wrists, hips, knees, ankles); the end sites (head top, fingertips,
-    toes) are left out, as their place depends on the hand and foot shapes.
-    """
-    n = len(model.parts)
-    est = model.joint_positions(params)[:n]
-    truth_joints = np.asarray(truth_joints, dtype=np.float64)[:n]
-    e2d = np.linalg.norm(camera.project(est).xy - camera.project(truth_joints).xy, axis=1).mean()
-    e3d = 1e3 * np.linalg.norm(est - truth_joints, axis=1).mean()
-    angles = slice(6, model.n_joint)
-    diff = np.angle(np.exp(1j * (np.asarray(params)[angles] - np.asarray(truth_params)[angles])))
-    return {"joint_2d_px": float(e2d), "joint_3d_mm": float(e3d), "joint_angle_deg": float(np.degrees(np.abs(diff)).mean())}
 
 
 # ----------------------------------------------------------------------------- the run

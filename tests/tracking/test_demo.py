@@ -6,7 +6,7 @@ import pytest
 
 from silpose.engine import BodyModel, render_silhouette
 from silpose.engine.silhouette import extract_silhouette
-from silpose.tracking.cli import UserError
+from silpose.errors import UserError
 from silpose.tracking.demo import DEMO_FRAMES, DemoSource
 from silpose.tracking.sources import open_source
 
@@ -39,8 +39,9 @@ def test_source_protocol_and_range():
     assert frames[0].image.shape == (480, 640, 3) and frames[0].image.dtype == np.uint8
     assert src.size == (640, 480) and src.camera.shape == (480, 640)
     assert len(DemoSource()) == DEMO_FRAMES
-    with pytest.raises(UserError, match="--start"):
+    with pytest.raises(UserError, match="^start must") as info:
         DemoSource(start=-1)
+    assert info.value.param == "start"
 
 
 def test_truth_is_in_the_trackers_layout_with_another_shape(demo):

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from silpose.tracking.cli import UserError
+from silpose.errors import UserError
 from silpose.tracking.sources import FOLDER_FPS, open_source
 
 W, H = 64, 48
@@ -89,8 +89,8 @@ def test_errors_are_one_line(tmp_path, video):
     (texts / "a.txt").write_text("a")
     one_line_error(lambda: open_source(texts), "no images")
     one_line_error(lambda: open_source(video, start=12), "beyond the end")
-    one_line_error(lambda: open_source(texts.parent / "empty", start=-1), "--start")
-    one_line_error(lambda: open_source(video, frames=0), "--frames")
+    one_line_error(lambda: open_source(texts.parent / "empty", start=-1), "^start must")
+    one_line_error(lambda: open_source(video, frames=0), "^frames must")
 
 
 def test_folder_size_change_names_the_file(tmp_path):
@@ -98,7 +98,7 @@ def test_folder_size_change_names_the_file(tmp_path):
     cv2.imwrite(str(tmp_path / "f2.png"), np.zeros((H + 2, W, 3), np.uint8))
     src = open_source(tmp_path)
     assert "f2.png" in one_line_error(lambda: list(src), "is 64x50")
-    assert "beyond" in one_line_error(lambda: open_source(tmp_path, start=2), "--start 2")
+    assert "beyond" in one_line_error(lambda: open_source(tmp_path, start=2), "^start 2")
 
 
 def test_demo_missing_or_present():
@@ -109,3 +109,10 @@ def test_demo_missing_or_present():
     else:
         src = open_source(None, frames=2)
         assert [f.index for f in src] == [0, 1]
+
+
+def test_the_cli_names_the_flag_where_the_library_names_the_parameter(tmp_path, capsys):
+    from silpose.tracking.cli import main
+
+    assert main(["track", "-o", str(tmp_path / "run.mcap"), "--start", "-3"]) == 2
+    assert capsys.readouterr().err.strip() == "silpose: error: --start must be a whole number >= 0, got -3"

@@ -11,7 +11,8 @@ from silpose.tracking.cli import main
 from silpose.tracking.demo import DemoSource
 from silpose.tracking.log import CHANNELS, log_summary
 from silpose.tracking.sources import Frame
-from silpose.tracking.tracker import Tracker, TrackerConfig, pose_errors, track
+from silpose.engine.metrics import pose_errors
+from silpose.tracking.tracker import Tracker, TrackerConfig, track
 
 MODEL = BodyModel.default()
 #: A cheap automatic start for the tests that are not about it.

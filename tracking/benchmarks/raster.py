@@ -11,7 +11,7 @@ edge-inclusive, so its mask is ~0.5 px fatter all round) for
 import cv2
 import numpy as np
 
-from silpose.engine.fit import iou
+from silpose.engine.metrics import iou
 from silpose.tracking.bench import Row, Skip, compare, suite
 
 SHAPE = (480, 640)

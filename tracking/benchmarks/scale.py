@@ -19,7 +19,7 @@ from silpose.kernels import distance_transform, rasterize
 from silpose.tracking.bench import compare, suite
 from silpose.tracking.benchmarks.fit import camera, frames, one_iteration_rows
 from silpose.tracking.benchmarks.fmm import opencv_distance
-from silpose.engine.fit import iou
+from silpose.engine.metrics import iou
 from silpose.tracking.benchmarks.raster import fill_poly
 
 IMAGE_SIZES = ((320, 240), (640, 480), (1280, 720), (1920, 1080))

@@ -9,7 +9,7 @@ best of the range. Shapes: the person-like mask, and ``skimage.data.horse()``.
 
 import numpy as np
 
-from silpose.engine.fit import iou
+from silpose.engine.metrics import iou
 from silpose.engine.skeleton import skeleton_smoothing
 from silpose.tracking.bench import Row, Skip, compare, suite
 from silpose.tracking.benchmarks.shapes import noisy, person_mask
