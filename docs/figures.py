@@ -13,9 +13,9 @@ import cv2
 import numpy as np
 from skimage.data import horse
 
-from silpose.engine.skeleton import skeleton_smoothing, smoothing_panel
+from silpose.engine.smoothing import skeleton_smoothing, smoothing_panel
 from silpose.tracking import read_log
-from silpose.tracking.benchmarks.shapes import noisy
+from silpose.data import noisy
 from silpose.tracking.cli import main
 from silpose.tracking.tracker import track
 

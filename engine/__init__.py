@@ -9,7 +9,7 @@ from .optimizer import Evaluation, OptimizeResult, minimize
 from .projection import ModelProjection, project_model
 from .render import draw_model, draw_overlay, render_silhouette
 from .silhouette import SilhouetteExtractor, Subject, extract_silhouette, select_subject
-from .skeleton import skeleton_smoothing, smooth_silhouette
+from .smoothing import skeleton_smoothing, smooth_silhouette
 
 __all__ = ["BodyModel", "Camera", "FitResult", "fit_frame", "iou", "pose_errors", "TERMS", "Evaluation",
            "OptimizeResult", "minimize", "ModelProjection", "project_model", "draw_model",

@@ -499,32 +499,3 @@ class BodyModel:
         except json.JSONDecodeError as exc:
             raise ValueError(f"pose file {path} is not valid JSON ({exc.msg}, line {exc.lineno})") from None
         return self.from_json_dict(data, base)
-
-
-def another_body(seed: int, *, rings: int = 24, segments: int = 36) -> tuple["BodyModel", np.ndarray]:
-    """A different person for synthetic targets: a finer mesh, other shape and proportions.
-
-    Every part's widths (a1, a3) change by 6–10 % either way, its length (a2)
-    by up to 3 %, its superquadric exponents by up to ±0.1, and the
-    proportions by up to 5 %; left and right parts change alike (people are
-    nearly symmetric). Returns the model and its rest pose, feet on the floor.
-    Fitting such targets with the default model avoids the "inverse crime" of
-    fitting a model to its own renderings.
-    """
-    rng = np.random.default_rng([seed, 1])
-    model = BodyModel.default(rings=rings, segments=segments)
-    x = model.rest_pose()
-    shape = x[model.shape_slice].reshape(-1, 9).copy()
-    kinds = sorted({p.name.removeprefix("l_").removeprefix("r_") for p in model.parts})
-    kind = np.array([kinds.index(p.name.removeprefix("l_").removeprefix("r_")) for p in model.parts])
-    n = len(kinds)
-    widths = 1 + rng.choice([-1.0, 1.0], (n, 2)) * rng.uniform(0.06, 0.10, (n, 2))
-    shape[:, [0, 2]] *= widths[kind]
-    shape[:, 1] *= (1 + rng.uniform(-0.03, 0.03, n))[kind]
-    shape[:, 3:5] += rng.uniform(-0.1, 0.1, (n, 2))[kind]
-    x[model.shape_slice] = np.clip(shape, sq.SHAPE_LOWER, sq.SHAPE_UPPER).ravel()
-    props = model.proportion_slice
-    x[props] *= 1 + rng.uniform(-0.05, 0.05, props.stop - props.start)
-    x = model.check(x, clip=True)
-    x[model.index["root_ty"]] -= model.mesh(x).vertices[:, 1].min()
-    return model, x

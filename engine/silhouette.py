@@ -407,4 +407,4 @@ def _check_roi(roi) -> tuple[int, int, int, int]:
     return max(x, 0), max(y, 0), w + min(x, 0), h + min(y, 0)
 
 
-from .skeleton import smooth_silhouette  # noqa: E402,F401  (public name: silpose.engine.silhouette.smooth_silhouette)
+from .smoothing import smooth_silhouette  # noqa: E402,F401  (public name: silpose.engine.silhouette.smooth_silhouette)

@@ -23,6 +23,7 @@ import numpy as np
 import taichi as ti
 
 from . import runtime
+from .launch import lean
 from .arrays import F64, I32
 from .checks import real_array
 
@@ -35,7 +36,7 @@ depend on the number of threads."""
 _V4 = ti.types.vector(4, ti.f64)
 
 
-@runtime.lean
+@lean
 @ti.kernel
 def _weigh(J: F64[3], v: F64[2],
            M: F64[3], w: F64[1],
@@ -64,7 +65,7 @@ def _weigh(J: F64[3], v: F64[2],
                     A[r, q] = 0.0
 
 
-@runtime.lean
+@lean
 @ti.kernel
 def _tiles(A: ti.types.ndarray(dtype=_V4, ndim=2), U: ti.types.ndarray(dtype=_V4, ndim=2),
            rows: ti.i32, symmetric: ti.i32, H: F64[3]):
@@ -210,7 +211,7 @@ def gauss_newton(J, r, w=None):
     return g, H
 
 
-@runtime.lean
+@lean
 @ti.kernel
 def _wrench_blocks(points: F64[2], C: F64[3], node: I32[1], brw: F64[2], start: I32[1], out: F64[2]):
     """Block g sums rows start[g] .. start[g+1]-1 serially, in order: out[g] = [Σ r s | Σ s sᵀ (6 × 6)]."""

@@ -58,6 +58,7 @@ import numpy as np
 import taichi as ti
 
 from . import runtime
+from .launch import lean
 from .arrays import F32, I32, U8
 from .checks import bool_mask
 
@@ -66,7 +67,7 @@ _DI = (-1, -1, -1, 0, 0, 1, 1, 1)
 _DJ = (-1, 0, 1, -1, 1, -1, 0, 1)
 
 
-@runtime.lean
+@lean
 @ti.kernel
 def _march_kernel(value: F32[1],
                   base: F32[1],
@@ -125,7 +126,7 @@ def _march_kernel(value: F32[1],
             nearest[p] = (p // width - 1 - oy[p]) * (width - 2) + (p % width - 1 - ox[p])
 
 
-@runtime.lean
+@lean
 @ti.kernel
 def _collapse_kernel(nearest: I32[2],
                      region: U8[2],

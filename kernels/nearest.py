@@ -13,6 +13,7 @@ import numpy as np
 import taichi as ti
 
 from . import runtime
+from .launch import lean
 from .arrays import F64, I32
 from .checks import real_array
 
@@ -27,7 +28,7 @@ def _cell(x: ti.f64, y: ti.f64, grid: F64[1], dims: I32[1]):
     return i, j
 
 
-@runtime.lean
+@lean
 @ti.kernel
 def _nearest(points: F64[2], queries: F64[2], grid: F64[1], dims: I32[1], start: I32[1], cursor: I32[1],
              order: I32[1], index: I32[1], distance: F64[1]):

@@ -20,6 +20,7 @@ import numpy as np
 import taichi as ti
 
 from . import runtime
+from .launch import lean
 from .arrays import F64, I32
 from .checks import real_array
 
@@ -51,7 +52,7 @@ def _pinhole(X: F64[2], n: ti.i32, cam: F64[1], xy: F64[2], depth: F64[1]):
     return C
 
 
-@runtime.lean
+@lean
 @ti.kernel
 def _project(X: F64[2], cam: F64[1], want_jacobian: ti.i32, xy: F64[2], depth: F64[1], J: F64[3]):
     for n in range(X.shape[0]):
@@ -61,7 +62,7 @@ def _project(X: F64[2], cam: F64[1], want_jacobian: ti.i32, xy: F64[2], depth: F
                 J[n, r, j] = C[r, j]
 
 
-@runtime.lean
+@lean
 @ti.kernel
 def _project_articulated(local: F64[2], frame: F64[2], coef: F64[1], point_group: I32[1], column: I32[2],
                          X: F64[2], xy: F64[2], depth: F64[1], C: F64[3], J: F64[3], jacobian: ti.template()):

@@ -18,6 +18,7 @@ import numpy as np
 import taichi as ti
 
 from . import runtime
+from .launch import lean
 from .arrays import F32, I32, I64
 from .checks import real_array, triangle_indices
 
@@ -161,7 +162,7 @@ def _cut(xa: ti.f32, ya: ti.f32, za: ti.f32, xb: ti.f32, yb: ti.f32, zb: ti.f32,
     return hx / near, hy / near
 
 
-@runtime.lean
+@lean
 @ti.kernel
 def _raster(xy: F32[2], z: F32[1],
             tri: I32[2], near: ti.f32, cull: ti.f32,

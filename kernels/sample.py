@@ -10,6 +10,7 @@ import numpy as np
 import taichi as ti
 
 from . import runtime
+from .launch import lean
 from .arrays import F32, F64
 from .checks import real_array
 
@@ -27,7 +28,7 @@ def _keys(t: ti.f64):
     return w, d, dd
 
 
-@runtime.lean
+@lean
 @ti.kernel
 def _sample(field: F32[2], pts: F64[2], hessian: ti.template(),
             val: F64[1], grad: F64[2],

@@ -16,6 +16,7 @@ import numpy as np
 import taichi as ti
 
 from . import runtime
+from .launch import lean
 from .arrays import F32, F64, I32, U8
 from .checks import real_array, triangle_indices
 from .raster import Raster
@@ -46,7 +47,7 @@ def _node_visible(zbuf: F32[2], y0: ti.i32, x0: ti.i32, xy: F64[2], z: F64[1], s
     return ti.cast(z[n] > near and z[n] <= limit, ti.u8)
 
 
-@runtime.lean
+@lean
 @ti.kernel
 def _visible(zbuf: F32[2], y0: ti.i32, x0: ti.i32, xy: F64[2], z: F64[1], scale: ti.f32, near: ti.f64,
              out: U8[1]):
@@ -55,7 +56,7 @@ def _visible(zbuf: F32[2], y0: ti.i32, x0: ti.i32, xy: F64[2], z: F64[1], scale:
         out[n] = _node_visible(zbuf, y0, x0, xy, z, scale, near, n)
 
 
-@runtime.lean
+@lean
 @ti.kernel
 def _visible_area(zbuf: F32[2], y0: ti.i32, x0: ti.i32, xy: F64[2], z: F64[1], scale: ti.f32, near: ti.f64,
                   tri: I32[2],

@@ -76,7 +76,7 @@ def cmd_smooth(args) -> int:
     import cv2
 
     from silpose.engine.metrics import iou
-    from silpose.engine.skeleton import skeleton_smoothing, smoothing_panel
+    from silpose.engine.smoothing import skeleton_smoothing, smoothing_panel
 
     image = cv2.imread(args.image, cv2.IMREAD_GRAYSCALE)
     if image is None:

@@ -7,7 +7,7 @@ hips, knees, ankles, shoulders and elbows, a slight torso twist and bob) while
 its root moves along an ellipse on the floor, heading along the path, so it
 starts side-on and slowly turns. The walker is deliberately *not* the tracker's
 model: its shape ``x_d`` (part widths, lengths, superquadric exponents) and
-proportions ``x_i`` are perturbed (:func:`~silpose.engine.body.another_body`), and it is meshed more finely, so a fit
+proportions ``x_i`` are perturbed (:func:`~silpose.data.another_body`), and it is meshed more finely, so a fit
 cannot be exact, as with a real person (Sminchisescu & Telea 2002, sec. 2.1:
 only ``x_a`` is estimated, ``x_d`` and ``x_i`` stay fixed).
 
@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 from silpose.engine import BodyModel, Camera, draw_model
-from silpose.engine.body import another_body
+from silpose.data import another_body
 
 from .sources import Frame, _Range
 

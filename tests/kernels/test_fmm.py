@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from silpose.kernels import collapse, distance_transform, inward_distance, march
-from silpose.tracking.benchmarks.shapes import noisy, person_mask
+from silpose.data import noisy, person_mask
 
 MEAN_TOL, MAX_TOL = 0.30, 1.0  # the accuracy targets, px
 

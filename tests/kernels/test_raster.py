@@ -5,7 +5,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from silpose.kernels import raster as R
-from silpose.tracking.benchmarks.raster import SHAPE, body_mesh
+from silpose.data import SHAPE, body_mesh
 
 
 def convex_fill(xy, triangles, shape, scale=1):

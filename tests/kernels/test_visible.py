@@ -5,7 +5,7 @@ from hypothesis import strategies as st
 
 from silpose.kernels import raster as R
 from silpose.kernels import visible as V
-from silpose.tracking.benchmarks.raster import SHAPE, body_mesh
+from silpose.data import SHAPE, body_mesh
 
 
 @pytest.fixture(scope="module")

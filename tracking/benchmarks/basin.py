@@ -16,9 +16,9 @@ import time
 import numpy as np
 
 from silpose.engine import BodyModel, Camera, fit_frame, iou, render_silhouette, smooth_silhouette
-from silpose.engine.body import another_body
+from silpose.data import another_body
 from silpose.tracking.bench import Row, suite
-from silpose.tracking.benchmarks.shapes import noisy
+from silpose.data import noisy
 
 TERM_SETS = {
     "attraction only": ("attraction",),

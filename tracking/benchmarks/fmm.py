@@ -5,7 +5,7 @@ import numpy as np
 
 from silpose.kernels import distance_transform
 from silpose.tracking.bench import Skip, compare, suite
-from silpose.tracking.benchmarks.shapes import person_mask
+from silpose.data import person_mask
 
 
 def _skfmm(mask):

@@ -12,61 +12,8 @@ import cv2
 import numpy as np
 
 from silpose.engine.metrics import iou
+from silpose.data import SHAPE, body_mesh
 from silpose.tracking.bench import Row, Skip, compare, suite
-
-SHAPE = (480, 640)
-CAMERA = (500.0, 500.0, 319.5, 239.5)     # fx, fy, cx, cy of a 640x480 pinhole
-
-# A standing person 3 m away, as ellipsoids: (centre x, y, z; semi-axes a, b, c), metres,
-# camera frame (x right, y down, z forward).
-PARTS = (
-    ((0.0, -0.25, 3.0), (0.17, 0.30, 0.11)),      # torso
-    ((0.0, -0.72, 3.0), (0.10, 0.12, 0.10)),      # head
-    ((0.0, 0.12, 3.0), (0.16, 0.10, 0.10)),       # pelvis
-    ((-0.23, -0.35, 2.95), (0.05, 0.16, 0.05)),   # upper arms
-    ((0.23, -0.35, 2.95), (0.05, 0.16, 0.05)),
-    ((-0.30, -0.05, 2.85), (0.04, 0.15, 0.04)),   # forearms
-    ((0.33, -0.08, 3.05), (0.04, 0.15, 0.04)),
-    ((-0.09, 0.42, 3.0), (0.07, 0.22, 0.07)),     # thighs
-    ((0.09, 0.42, 3.0), (0.07, 0.22, 0.07)),
-    ((-0.10, 0.85, 3.0), (0.05, 0.22, 0.05)),     # shins
-    ((0.10, 0.85, 2.95), (0.05, 0.22, 0.05)),
-)
-
-
-def body_mesh(n: int = 24):
-    """A body-like closed mesh projected to 640x480: ``(xy, depth, triangles)``.
-
-    Eleven overlapping ellipsoids, each a UV sphere with ``n`` latitude rings and
-    ``n`` meridians (``2 n (n - 1)`` triangles per part; 12,144 in all for n=24).
-    """
-    lat = np.linspace(0.0, np.pi, n + 1)[1:-1]
-    lon = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
-    unit = np.concatenate([
-        [[0.0, -1.0, 0.0]],
-        np.stack([np.sin(lat)[:, None] * np.cos(lon), -np.cos(lat)[:, None] * np.ones(n),
-                  np.sin(lat)[:, None] * np.sin(lon)], -1).reshape(-1, 3),
-        [[0.0, 1.0, 0.0]],
-    ])
-    ring = lambda k: 1 + k * n + np.arange(n)                       # noqa: E731
-    nxt = lambda k: 1 + k * n + (np.arange(n) + 1) % n               # noqa: E731
-    south = len(unit) - 1
-    tris = [np.stack([np.zeros(n, int), nxt(0), ring(0)], 1)]
-    for k in range(n - 2):
-        tris += [np.stack([ring(k), nxt(k), nxt(k + 1)], 1),
-                 np.stack([ring(k), nxt(k + 1), ring(k + 1)], 1)]
-    tris.append(np.stack([ring(n - 2), nxt(n - 2), np.full(n, south)], 1))
-    tris = np.concatenate(tris)
-    points, triangles = [], []
-    for centre, axes in PARTS:
-        triangles.append(tris + sum(len(p) for p in points))
-        points.append(np.asarray(centre) + unit * np.asarray(axes))
-    points, triangles = np.concatenate(points), np.concatenate(triangles)
-    fx, fy, cx, cy = CAMERA
-    z = points[:, 2]
-    xy = np.stack([fx * points[:, 0] / z + cx, fy * points[:, 1] / z + cy], 1)
-    return xy, z, triangles
-
 
 def fill_poly(xy, triangles, shape):
     """OpenCV coverage of the same triangles, no depth: one ``cv2.fillConvexPoly`` each.

@@ -10,9 +10,9 @@ best of the range. Shapes: the person-like mask, and ``skimage.data.horse()``.
 import numpy as np
 
 from silpose.engine.metrics import iou
-from silpose.engine.skeleton import skeleton_smoothing
+from silpose.engine.smoothing import skeleton_smoothing
 from silpose.tracking.bench import Row, Skip, compare, suite
-from silpose.tracking.benchmarks.shapes import noisy, person_mask
+from silpose.data import noisy, person_mask
 
 THRESHOLDS = (0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0, 60.0, 80.0)
 

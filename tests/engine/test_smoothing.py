@@ -7,9 +7,9 @@ import scipy.ndimage as ndi
 from hypothesis import given
 from hypothesis import strategies as st
 
-from silpose.engine.skeleton import skeleton_smoothing, smooth_silhouette, smoothing_panel
+from silpose.engine.smoothing import skeleton_smoothing, smooth_silhouette, smoothing_panel
 from silpose.kernels import border
-from silpose.tracking.benchmarks.shapes import noisy, person_mask
+from silpose.data import noisy, person_mask
 
 
 def iou(a, b):
