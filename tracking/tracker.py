@@ -47,7 +47,7 @@ from silpose.engine.metrics import pose_errors
 from silpose.engine.silhouette import SilhouetteExtractor, Subject, smooth_silhouette
 
 from silpose.errors import UserError
-from .log import FrameRecord, Joint, Part, RunLog
+from .log import Ellipsoid, FrameRecord, Joint, RunLog
 
 __all__ = ["Step", "Summary", "Tracker", "TrackerConfig", "default_camera", "track"]
 
@@ -356,7 +356,7 @@ class Summary:
 _SIDE_COLOURS = {"l": (0.3, 0.5, 0.9, 1.0), "r": (0.9, 0.4, 0.3, 1.0)}
 
 
-def scene(model: BodyModel, params) -> tuple[list[Part], list[Joint]]:
+def scene(model: BodyModel, params) -> tuple[list[Ellipsoid], list[Joint]]:
     """The body for the log's 3D channels: an ellipsoid per part (its world pose at the
     superquadric's centre, semi-axes a1 a2 a3) and a frame per joint."""
     kin = model.kinematics(params)
@@ -370,7 +370,7 @@ def scene(model: BodyModel, params) -> tuple[list[Part], list[Joint]]:
         joints.append(Joint(p.joint, joint_of.get(p.parent), pose))
         centred = pose.copy()
         centred[:3, 3] += kin.rotation[i] @ np.asarray(p.center)
-        parts.append(Part(p.name, centred, tuple(shape[i, :3]),
+        parts.append(Ellipsoid(p.name, centred, tuple(shape[i, :3]),
                           _SIDE_COLOURS.get(p.name[:2].rstrip("_"), (0.8, 0.8, 0.8, 1.0))))
     return parts, joints
 

@@ -20,7 +20,7 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from silpose.tracking import log_summary, read_log
 from silpose.tracking.cli import main
-from silpose.tracking.log import QUEUED_FRAMES, FrameRecord, Joint, LogReader, Part, RunLog
+from silpose.tracking.log import QUEUED_FRAMES, FrameRecord, Joint, LogReader, Ellipsoid, RunLog
 
 PARAM_NAMES = ["root_tx", "root_ty", "root_tz", "knee_l"]
 
@@ -61,8 +61,8 @@ def make_record(i: int, rng, size=(48, 64)) -> FrameRecord:
     ramp = np.add.outer(np.arange(h), np.arange(w)).astype(np.float64) * 255 / (h + w)
     image = np.dstack([ramp, ramp[::-1], np.full_like(ramp, 40 + i)]).astype(np.uint8)
     mask = rng.random(size) > 0.5
-    parts = [Part("torso", pose("y", 0.3 * i, [0, 1, 0]), (0.15, 0.3, 0.1), (1, 0, 0, 1)),
-             Part("head", pose("x", -0.4, [0, 1.6, 0.1 * i]), (0.1, 0.12, 0.1), (0, 1, 0, 0.5))]
+    parts = [Ellipsoid("torso", pose("y", 0.3 * i, [0, 1, 0]), (0.15, 0.3, 0.1), (1, 0, 0, 1)),
+             Ellipsoid("head", pose("x", -0.4, [0, 1.6, 0.1 * i]), (0.1, 0.12, 0.1), (0, 1, 0, 0.5))]
     root = pose("y", 0.2 * i, [0.1 * i, 0.9, 0])
     hip = root @ pose("z", 0.5, [0.1, -0.05, 0])
     knee = hip @ pose("x", -0.7 - 0.1 * i, [0, -0.45, 0])
