@@ -17,7 +17,7 @@ from silpose.engine.smoothing import skeleton_smoothing, smoothing_panel
 from silpose.tracking import read_log
 from silpose.data import noisy
 from silpose.tracking.cli import main
-from silpose.tracking.tracker import track
+from silpose.tracking.run import track
 
 HERE = Path(__file__).parent
 

@@ -92,18 +92,12 @@ def cmd_smooth(args) -> int:
 
 # ----------------------------------------------------------------------------- track
 def cmd_track(args) -> int:
-    from silpose.engine import Camera
+    from silpose.tracking.run import resolve_camera, track
     from silpose.tracking.sources import open_source
-    from silpose.tracking.tracker import default_camera, track
 
     source = open_source(args.source, start=args.start, frames=args.frames)
-    if args.camera:
-        camera = Camera.load(args.camera)
-    elif getattr(source, "camera", None) is None:
-        camera = default_camera(*source.size, fov_y_deg=args.fov, eye=_floats(args.eye, 3, "--eye"),
-                                target=_floats(args.target, 3, "--target"))
-    else:
-        camera = None  # the source's own (the demo's)
+    camera = resolve_camera(source, args.camera, fov_y_deg=args.fov, eye=_floats(args.eye, 3, "--eye"),
+                            target=_floats(args.target, 3, "--target"))
     roi = tuple(int(v) for v in _floats(args.roi, 4, "--roi")) if args.roi else None
     if args.image_every < 1:
         raise UserError(f"--image-every must be >= 1, got {args.image_every}")
@@ -164,9 +158,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--target", default="0,1.2,0", help="point looked at x,y,z in metres")
     p.set_defaults(func=cmd_track)
 
-    from silpose.tracking import logcli
+    from silpose.tracking import batch, logcli
 
     logcli.register(sub)
+    batch.register(sub)
     return parser
 
 

@@ -24,45 +24,28 @@ processing. :class:`Tracker` supplies both around
    stood where the silhouette's box meets the floor, fitted at several
    headings and leg/arm configurations, the best kept.
 
-:func:`track` runs a whole source into a :class:`~silpose.tracking.log.RunLog`
-and returns a :class:`Summary`.
+:func:`silpose.tracking.run.track` runs a whole source through a tracker into
+a run log.
 """
 
 from __future__ import annotations
 
 import math
-import os
 import statistics
-import sys
 import time
 from collections import deque
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from silpose.engine import BodyModel, Camera, draw_overlay, render_silhouette
+from silpose.engine import BodyModel, Camera, render_silhouette
 from silpose.engine.fit import FitResult, fit_frame
 from silpose.engine.likelihood import Observation
-from silpose.engine.metrics import pose_errors
 from silpose.engine.silhouette import SilhouetteExtractor, Subject, smooth_silhouette
 
-from silpose.errors import UserError
-from .log import Ellipsoid, FrameRecord, Joint, RunLog
-
-__all__ = ["Step", "Summary", "Tracker", "TrackerConfig", "default_camera", "track"]
+__all__ = ["Step", "Tracker", "TrackerConfig"]
 
 D = math.pi / 180
-
-
-def default_camera(width: int, height: int, *, fov_y_deg: float = 55.0, eye=(0.0, 1.2, 5.0),
-                   target=(0.0, 1.2, 0.0)) -> Camera:
-    """The camera assumed for an uncalibrated video.
-
-    By default 1.2 m above the floor (y = 0), looking horizontally along −z at
-    a subject about 5 m away, 55° vertical field of view, principal point at
-    the centre, square pixels.
-    """
-    return Camera.look_at(eye, target, width=width, height=height, fov_y_deg=fov_y_deg)
 
 
 @dataclass(frozen=True)
@@ -311,260 +294,3 @@ class Tracker:
                 x[self.model.index["root_ty"]] -= self.model.mesh(x).vertices[:, 1].min()  # feet down
                 out.append(x)
         return out
-
-
-# ----------------------------------------------------------------------------- the run
-@dataclass
-class Summary:
-    """The outcome of :func:`track`; the accuracy fields only for a source with truth (the demo)."""
-
-    output: str
-    frames: int
-    seconds: float
-    mean_iou: float | None
-    failures: int
-    recoveries: int
-    no_person: int
-    starts: int
-    joint_2d_px: float | None = None
-    joint_3d_mm: float | None = None
-    joint_angle_deg: float | None = None
-    stage_ms: dict = field(default_factory=dict)
-    #: wall-clock ms per frame, from the frame in hand to its record queued in the log
-    #: (the stages plus building the record); the source's own time (decoding, or
-    #: rendering the demo) is ``source_ms``
-    frame_ms: list = field(default_factory=list)
-    source_ms: list = field(default_factory=list)
-
-    @property
-    def fps(self) -> float:
-        return self.frames / self.seconds if self.seconds > 0 else 0.0
-
-    def __str__(self) -> str:
-        fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
-        lines = [f"{self.output}: {self.frames} frames in {self.seconds:.1f} s ({self.fps:.2f} fps)",
-                 f"mean IoU {fmt(self.mean_iou, '.3f')}, failures {self.failures}, recoveries "
-                 f"{self.recoveries}, no person {self.no_person}, starts {self.starts}"]
-        if self.joint_2d_px is not None:
-            lines.append(f"against the truth: joints {self.joint_2d_px:.2f} px in the image, "
-                         f"{self.joint_3d_mm:.0f} mm in 3D, joint angles {self.joint_angle_deg:.1f} deg")
-        if self.stage_ms:
-            lines.append("ms per frame: " + ", ".join(f"{k} {v:.0f}" for k, v in self.stage_ms.items()))
-        return "\n".join(lines)
-
-
-_SIDE_COLOURS = {"l": (0.3, 0.5, 0.9, 1.0), "r": (0.9, 0.4, 0.3, 1.0)}
-
-
-def scene(model: BodyModel, params) -> tuple[list[Ellipsoid], list[Joint]]:
-    """The body for the log's 3D channels: an ellipsoid per part (its world pose at the
-    superquadric's centre, semi-axes a1 a2 a3) and a frame per joint."""
-    kin = model.kinematics(params)
-    shape = np.asarray(params)[model.shape_slice].reshape(-1, 9)
-    parts, joints = [], []
-    joint_of = {p.name: p.joint for p in model.parts}
-    for i, p in enumerate(model.parts):
-        pose = np.eye(4)
-        pose[:3, :3] = kin.rotation[i]
-        pose[:3, 3] = kin.origin[i]
-        joints.append(Joint(p.joint, joint_of.get(p.parent), pose))
-        centred = pose.copy()
-        centred[:3, 3] += kin.rotation[i] @ np.asarray(p.center)
-        parts.append(Ellipsoid(p.name, centred, tuple(shape[i, :3]),
-                          _SIDE_COLOURS.get(p.name[:2].rstrip("_"), (0.8, 0.8, 0.8, 1.0))))
-    return parts, joints
-
-
-def _number(v) -> float | None:
-    return float(v) if v is not None and np.isfinite(v) else None
-
-
-def _fit_dict(step: Step, time_s: float, model: BodyModel) -> dict:
-    res = step.result
-    subject = None if step.subject is None else {
-        "reason": step.subject.reason, "bbox": list(step.subject.bbox), "area": step.subject.area,
-        "overlap": step.subject.overlap, "candidates": step.subject.candidates}
-    return {
-        "index": step.index, "time_s": time_s,
-        "param_names": model.param_names if res else [], "params": res.params.tolist() if res else [],
-        "energy": _number(res.energy) if res else None,
-        "terms": {k: _number(v) for k, v in res.terms.items()} if res else {},
-        "iterations": res.iterations if res else 0, "lambda": _number(res.lam) if res else None,
-        "status": step.status, "fit_status": res.status if res else None,
-        "iou": _number(res.iou) if res else None, "mode": step.mode, "restarts": step.restarts,
-        "subject": subject, "timings_ms": dict(step.timings_ms),
-    }
-
-
-def _metadata(source, model: BodyModel, camera: Camera, config: TrackerConfig, **run) -> dict:
-    size = getattr(source, "size", None)
-    return {
-        "command": "track",
-        "source": {"name": getattr(source, "name", type(source).__name__),
-                   "fps": getattr(source, "fps", None), "size": list(size) if size else None},
-        "run": run,
-        "config": asdict(config),
-        "camera": camera.to_dict(),
-        "model": {"parts": [p.name for p in model.parts], "rings": model.rings, "segments": model.segments,
-                  "params": len(model.param_names),
-                  "estimated": [n for n, e in zip(model.param_names, model.estimated) if e]},
-    }
-
-
-def _load_background(background, size) -> np.ndarray:
-    if isinstance(background, np.ndarray):
-        image = background
-    else:
-        import cv2
-
-        image = cv2.imread(os.fspath(background), cv2.IMREAD_COLOR)
-        if image is None:
-            raise UserError(f"cannot read background image {background}")
-    if (image.shape[1], image.shape[0]) != tuple(size):
-        raise UserError(f"background is {image.shape[1]}x{image.shape[0]}, the frames {size[0]}x{size[1]}")
-    return image
-
-
-def _length(source) -> int | None:
-    """Frames in ``source``, or None when unknown (a video whose container does not say)."""
-    try:
-        return len(source)
-    except TypeError:
-        return None
-
-
-def track(source, output, *, frames: int | None = None, start: int = 0, init=None, camera=None,
-          roi=None, background=None, images: bool = True, image_every: int = 1, progress: bool = True,
-          config: TrackerConfig = TrackerConfig(), model: BodyModel | None = None) -> Summary:
-    """Track the person in ``source`` and write every frame to the run log ``output``.
-
-    Parameters
-    ----------
-    source
-        A video file, a folder of images, ``None`` (the built-in demo), or an
-        opened source (:func:`~silpose.tracking.sources.open_source`).
-    output
-        The ``.mcap`` run log to write.
-    frames, start
-        Frames to track and the first one: applied when opening a path or
-        ``None``; for an opened source only recorded in the log.
-    init
-        Start pose: a parameter vector or a pose JSON file (else automatic).
-    camera
-        A :class:`Camera` or camera JSON file; default the source's own (the
-        demo's) or :func:`default_camera`.
-    roi
-        ``(x, y, w, h)`` of the subject in the first frame.
-    background
-        The empty scene: an image or image file; default the source's own (the
-        demo's), else the temporal median of 25 frames sampled over the source.
-    images, image_every
-        Log the input, silhouette and overlay images (every k-th frame).
-    progress
-        Show a progress bar on stderr.
-
-    Returns
-    -------
-    Summary
-
-    Raises
-    ------
-    KeyboardInterrupt
-        On Ctrl-C, after closing the log (every frame so far readable) and
-        saying on stderr how many frames it holds.
-    """
-    from tqdm import tqdm
-
-    from .sources import open_source
-
-    if source is None or isinstance(source, (str, os.PathLike)):
-        source = open_source(source, start=start, frames=frames)
-    model = model or BodyModel.default()
-    size = tuple(source.size)
-    if camera is None:
-        camera = getattr(source, "camera", None) or default_camera(*size)
-    elif not isinstance(camera, Camera):
-        camera = Camera.load(camera)
-    if (camera.width, camera.height) != size:
-        raise UserError(f"the camera is {camera.width}x{camera.height}, the frames {size[0]}x{size[1]}")
-    if init is not None and not isinstance(init, np.ndarray):
-        init = model.load_pose(init)
-    if background is not None:
-        extractor = SilhouetteExtractor(_load_background(background, size), min_area=config.min_area)
-        bg_note = "given"
-    elif getattr(source, "background", None) is not None:
-        extractor = SilhouetteExtractor(np.asarray(source.background), min_area=config.min_area)
-        bg_note = "the source's own"
-    else:
-        stride = max(1, total // 25) if (total := _length(source)) else 5
-        extractor = SilhouetteExtractor(min_area=config.min_area).learn((f.image for f in source), 25, stride)
-        bg_note = f"temporal median of 25 frames, every {stride}th"
-    tracker = Tracker(model, camera, extractor, config=config, init=init, roi=roi)
-    truth = getattr(source, "truth", None)
-    metadata = _metadata(source, model, camera, config, start=start, frames=frames, roi=roi,
-                         init="given" if init is not None else "automatic", background=bg_note)
-    counts = {"frames": 0, "failed": 0, "recovered": 0, "no_person": 0, "start": 0}
-    ious: list[float] = []
-    errors: list[dict] = []
-    total_ms: dict[str, float] = {}
-    frame_ms: list[float] = []
-    source_ms: list[float] = []
-    t0 = time.perf_counter()
-    bar = tqdm(source, total=_length(source), unit="frame",
-               desc="track", disable=not progress, file=sys.stderr, dynamic_ncols=True)
-    try:
-        with RunLog(output, metadata=metadata, images=images, image_every=image_every) as log:
-            done = time.perf_counter()
-            for frame in bar:
-                got = time.perf_counter()
-                source_ms.append(1e3 * (got - done))
-                step = tracker.step(frame.index, frame.image)
-                clock = time.perf_counter()
-                rec = FrameRecord(frame.index, frame.time_s, {})
-                with_images = log.images and log.frames_written % log.image_every == 0
-                if with_images:
-                    rec.image, rec.silhouette = frame.image, step.silhouette
-                if step.result is not None:
-                    rec.parts, rec.joints = scene(model, step.params)
-                    if with_images:
-                        rec.overlay = draw_overlay(frame.image, model, step.params, camera,
-                                                   silhouette=step.silhouette,
-                                                   mask=step.result.masks[0] if step.result.masks else None)
-                if truth is not None:
-                    x_true, j_true = truth(frame.index), source.truth_joints(frame.index)
-                    rec.ground_truth = {"index": frame.index, "param_names": model.param_names,
-                                        "params": x_true.tolist(), "joint_names": model.joint_names,
-                                        "joints": j_true.tolist()}
-                    if step.result is not None:
-                        err = pose_errors(model, step.params, camera, x_true, j_true)
-                        rec.ground_truth["errors"] = err
-                        errors.append(err)
-                step.timings_ms["log"] = 1e3 * (time.perf_counter() - clock)
-                rec.fit = _fit_dict(step, frame.time_s, model)
-                log.write_frame(rec)
-                done = time.perf_counter()
-                frame_ms.append(1e3 * (done - got))
-                counts["frames"] += 1
-                counts[step.status] = counts.get(step.status, 0) + 1
-                counts["start"] += step.mode == "start"
-                if step.result is not None and np.isfinite(step.result.iou):
-                    ious.append(step.result.iou)
-                for k, v in step.timings_ms.items():
-                    total_ms[k] = total_ms.get(k, 0.0) + v
-                if step.result is not None:
-                    bar.set_postfix(iou=f"{step.result.iou:.3f}", status=step.status, refresh=False)
-    except KeyboardInterrupt:  # the log is closed by now, every frame so far readable
-        print(f"interrupted: {counts['frames']} frames in {output}", file=sys.stderr)
-        raise
-    finally:
-        bar.close()
-    n = counts["frames"]
-    mean = lambda key: float(np.mean([e[key] for e in errors])) if errors else None  # noqa: E731
-    return Summary(
-        output=os.fspath(output), frames=n, seconds=time.perf_counter() - t0,
-        mean_iou=float(np.mean(ious)) if ious else None, failures=counts["failed"],
-        recoveries=counts["recovered"], no_person=counts["no_person"], starts=counts["start"],
-        joint_2d_px=mean("joint_2d_px"), joint_3d_mm=mean("joint_3d_mm"),
-        joint_angle_deg=mean("joint_angle_deg"),
-        stage_ms={k: v / n for k, v in total_ms.items()} if n else {},
-        frame_ms=frame_ms, source_ms=source_ms)

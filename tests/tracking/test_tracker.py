@@ -12,7 +12,8 @@ from silpose.tracking.demo import DemoSource
 from silpose.tracking.log import CHANNELS, log_summary
 from silpose.tracking.sources import Frame
 from silpose.engine.metrics import pose_errors
-from silpose.tracking.tracker import Tracker, TrackerConfig, track
+from silpose.tracking.run import track
+from silpose.tracking.tracker import Tracker, TrackerConfig
 
 MODEL = BodyModel.default()
 #: A cheap automatic start for the tests that are not about it.

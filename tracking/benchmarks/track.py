@@ -1,6 +1,6 @@
 """Bench ``track``: the whole pipeline on the built-in demo, end to end, and its stages.
 
-One :func:`~silpose.tracking.tracker.track` run over the demo (30 frames, 5
+One :func:`~silpose.tracking.run.track` run over the demo (30 frames, 5
 in quick mode) with every channel logged: the wall-clock time per tracked
 frame (:attr:`Summary.frame_ms`, from the frame in hand to its record queued
 in the log; the first frame, the automatic start, is reported apart; its fps
@@ -23,7 +23,7 @@ from pathlib import Path
 
 from silpose.tracking.bench import Row, suite
 from silpose.tracking.log import read_log
-from silpose.tracking.tracker import track
+from silpose.tracking.run import track
 
 
 def _row(task: str, size: str, times: list[float], **extra) -> Row:

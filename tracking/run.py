@@ -1,0 +1,381 @@
+"""A tracking run: a source through a :class:`~silpose.tracking.tracker.Tracker` into a run log.
+
+:func:`track` is three named pieces in a loop: :func:`open_run` (the source,
+the camera, the background model and the tracker, all checked before the log
+is touched), :func:`record_frame` (what one frame's step puts in the log) and
+:class:`Tally` (the counts and errors that become the :class:`Summary`).
+:func:`resolve_camera` is the one place a run's camera is chosen; the CLI
+calls it too.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from silpose.engine import BodyModel, Camera, draw_overlay
+from silpose.engine.metrics import pose_errors
+from silpose.engine.silhouette import SilhouetteExtractor
+from silpose.errors import UserError
+
+from .log import Ellipsoid, FrameRecord, Joint, RunLog
+from .sources import Frame
+from .tracker import Step, Tracker, TrackerConfig
+
+__all__ = ["Run", "Summary", "Tally", "default_camera", "open_run", "record_frame", "resolve_camera",
+           "scene", "track"]
+
+#: Frames of the source sampled for the background's temporal median.
+BACKGROUND_SAMPLES = 25
+
+
+def default_camera(width: int, height: int, *, fov_y_deg: float = 55.0, eye=(0.0, 1.2, 5.0),
+                   target=(0.0, 1.2, 0.0)) -> Camera:
+    """The camera assumed for an uncalibrated video.
+
+    By default 1.2 m above the floor (y = 0), looking horizontally along −z at
+    a subject about 5 m away, 55° vertical field of view, principal point at
+    the centre, square pixels.
+
+    Examples
+    --------
+    >>> cam = default_camera(640, 480)
+    >>> cam.width, cam.height, [round(float(v), 2) for v in cam.center]
+    (640, 480, [0.0, 1.2, 5.0])
+    """
+    return Camera.look_at(eye, target, width=width, height=height, fov_y_deg=fov_y_deg)
+
+
+def resolve_camera(source, camera=None, **default) -> Camera:
+    """The camera of a run: ``camera`` (a :class:`Camera` or a camera JSON file) if
+    given, else the source's own (the demo's), else :func:`default_camera` with
+    ``default``'s keywords; checked against the frame size.
+
+    Raises
+    ------
+    UserError
+        A camera whose image size is not the frames'.
+    """
+    size = tuple(source.size)
+    if camera is None:
+        camera = getattr(source, "camera", None) or default_camera(*size, **default)
+    elif not isinstance(camera, Camera):
+        camera = Camera.load(camera)
+    if (camera.width, camera.height) != size:
+        raise UserError(f"the camera is {camera.width}x{camera.height}, the frames {size[0]}x{size[1]}",
+                        param="camera")
+    return camera
+
+
+@dataclass
+class Summary:
+    """The outcome of :func:`track`; the accuracy fields only for a source with truth (the demo)."""
+
+    output: str
+    frames: int
+    seconds: float
+    mean_iou: float | None
+    failures: int
+    recoveries: int
+    no_person: int
+    starts: int
+    joint_2d_px: float | None = None
+    joint_3d_mm: float | None = None
+    joint_angle_deg: float | None = None
+    stage_ms: dict = field(default_factory=dict)
+    #: wall-clock ms per frame, from the frame in hand to its record queued in the log
+    #: (the stages plus building the record); the source's own time (decoding, or
+    #: rendering the demo) is ``source_ms``
+    frame_ms: list = field(default_factory=list)
+    source_ms: list = field(default_factory=list)
+
+    @property
+    def fps(self) -> float:
+        return self.frames / self.seconds if self.seconds > 0 else 0.0
+
+    def __str__(self) -> str:
+        fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
+        lines = [f"{self.output}: {self.frames} frames in {self.seconds:.1f} s ({self.fps:.2f} fps)",
+                 f"mean IoU {fmt(self.mean_iou, '.3f')}, failures {self.failures}, recoveries "
+                 f"{self.recoveries}, no person {self.no_person}, starts {self.starts}"]
+        if self.joint_2d_px is not None:
+            lines.append(f"against the truth: joints {self.joint_2d_px:.2f} px in the image, "
+                         f"{self.joint_3d_mm:.0f} mm in 3D, joint angles {self.joint_angle_deg:.1f} deg")
+        if self.stage_ms:
+            lines.append("ms per frame: " + ", ".join(f"{k} {v:.0f}" for k, v in self.stage_ms.items()))
+        return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- opening
+@dataclass
+class Run:
+    """Everything a run needs before its first frame: made by :func:`open_run`."""
+
+    source: object
+    model: BodyModel
+    camera: Camera
+    tracker: Tracker
+    metadata: dict
+
+    @property
+    def truth(self):
+        """The source's true parameters by frame index (``None`` without ground truth)."""
+        return getattr(self.source, "truth", None)
+
+
+def _load_background(background, size) -> np.ndarray:
+    if isinstance(background, np.ndarray):
+        image = background
+    else:
+        import cv2
+
+        image = cv2.imread(os.fspath(background), cv2.IMREAD_COLOR)
+        if image is None:
+            raise UserError(f"cannot read background image {background}", param="background")
+    if (image.shape[1], image.shape[0]) != tuple(size):
+        raise UserError(f"background is {image.shape[1]}x{image.shape[0]}, the frames {size[0]}x{size[1]}",
+                        param="background")
+    return image
+
+
+def _length(source) -> int | None:
+    """Frames in ``source``, or None when unknown (a video whose container does not say)."""
+    try:
+        return len(source)
+    except TypeError:
+        return None
+
+
+def _extractor(source, background, config: TrackerConfig) -> tuple[SilhouetteExtractor, str]:
+    """The background model: given, the source's own, or learned over the source; and a note."""
+    if background is not None:
+        image = _load_background(background, source.size)
+        return SilhouetteExtractor(image, min_area=config.min_area), "given"
+    if getattr(source, "background", None) is not None:
+        return SilhouetteExtractor(np.asarray(source.background), min_area=config.min_area), "the source's own"
+    total = _length(source)
+    stride = max(1, total // BACKGROUND_SAMPLES) if total else 5
+    extractor = SilhouetteExtractor(min_area=config.min_area).learn(
+        (f.image for f in source), BACKGROUND_SAMPLES, stride)
+    return extractor, f"temporal median of {BACKGROUND_SAMPLES} frames, every {stride}th"
+
+
+def _metadata(source, model: BodyModel, camera: Camera, config: TrackerConfig, **run) -> dict:
+    size = getattr(source, "size", None)
+    return {
+        "command": "track",
+        "source": {"name": getattr(source, "name", type(source).__name__),
+                   "fps": getattr(source, "fps", None), "size": list(size) if size else None},
+        "run": run,
+        "config": asdict(config),
+        "camera": camera.to_dict(),
+        "model": {"parts": [p.name for p in model.parts], "rings": model.rings, "segments": model.segments,
+                  "params": len(model.param_names),
+                  "estimated": [n for n, e in zip(model.param_names, model.estimated) if e]},
+    }
+
+
+def open_run(source, *, frames: int | None = None, start: int = 0, init=None, camera=None, roi=None,
+             background=None, config: TrackerConfig = TrackerConfig(),
+             model: BodyModel | None = None) -> Run:
+    """Open the source (a path, ``None`` for the demo, or an opened source), choose the
+    camera, learn or load the background and build the tracker: every check a run makes
+    before it writes anything. The arguments are :func:`track`'s."""
+    from .sources import open_source
+
+    if source is None or isinstance(source, (str, os.PathLike)):
+        source = open_source(source, start=start, frames=frames)
+    model = model or BodyModel.default()
+    camera = resolve_camera(source, camera)
+    if init is not None and not isinstance(init, np.ndarray):
+        init = model.load_pose(init)
+    extractor, background_note = _extractor(source, background, config)
+    tracker = Tracker(model, camera, extractor, config=config, init=init, roi=roi)
+    metadata = _metadata(source, model, camera, config, start=start, frames=frames, roi=roi,
+                         init="given" if init is not None else "automatic", background=background_note)
+    return Run(source, model, camera, tracker, metadata)
+
+
+# ----------------------------------------------------------------------------- one frame's record
+_SIDE_COLOURS = {"l": (0.3, 0.5, 0.9, 1.0), "r": (0.9, 0.4, 0.3, 1.0)}
+
+
+def scene(model: BodyModel, params) -> tuple[list[Ellipsoid], list[Joint]]:
+    """The body for the log's 3D channels: an ellipsoid per part (its world pose at the
+    superquadric's centre, semi-axes a1 a2 a3) and a frame per joint."""
+    kin = model.kinematics(params)
+    shape = np.asarray(params)[model.shape_slice].reshape(-1, 9)
+    parts, joints = [], []
+    joint_of = {p.name: p.joint for p in model.parts}
+    for i, p in enumerate(model.parts):
+        pose = np.eye(4)
+        pose[:3, :3] = kin.rotation[i]
+        pose[:3, 3] = kin.origin[i]
+        joints.append(Joint(p.joint, joint_of.get(p.parent), pose))
+        centred = pose.copy()
+        centred[:3, 3] += kin.rotation[i] @ np.asarray(p.center)
+        parts.append(Ellipsoid(p.name, centred, tuple(shape[i, :3]),
+                               _SIDE_COLOURS.get(p.name[:2].rstrip("_"), (0.8, 0.8, 0.8, 1.0))))
+    return parts, joints
+
+
+def _number(v) -> float | None:
+    return float(v) if v is not None and np.isfinite(v) else None
+
+
+def _fit_dict(step: Step, time_s: float, model: BodyModel) -> dict:
+    res = step.result
+    subject = None if step.subject is None else {
+        "reason": step.subject.reason, "bbox": list(step.subject.bbox), "area": step.subject.area,
+        "overlap": step.subject.overlap, "candidates": step.subject.candidates}
+    return {
+        "index": step.index, "time_s": time_s,
+        "param_names": model.param_names if res else [], "params": res.params.tolist() if res else [],
+        "energy": _number(res.energy) if res else None,
+        "terms": {k: _number(v) for k, v in res.terms.items()} if res else {},
+        "iterations": res.iterations if res else 0, "lambda": _number(res.lam) if res else None,
+        "status": step.status, "fit_status": res.status if res else None,
+        "iou": _number(res.iou) if res else None, "mode": step.mode, "restarts": step.restarts,
+        "subject": subject, "timings_ms": dict(step.timings_ms),
+    }
+
+
+def record_frame(run: Run, frame: Frame, step: Step, *, images: bool) -> tuple[FrameRecord, dict | None]:
+    """One frame's log record (the images only if ``images``) and its errors against the
+    truth (``None`` without truth or without a fit). ``/fit`` is filled in last, with the
+    time this took as the ``log`` stage."""
+    clock = time.perf_counter()
+    rec = FrameRecord(frame.index, frame.time_s, {})
+    if images:
+        rec.image, rec.silhouette = frame.image, step.silhouette
+    if step.result is not None:
+        rec.parts, rec.joints = scene(run.model, step.params)
+        if images:
+            rec.overlay = draw_overlay(frame.image, run.model, step.params, run.camera,
+                                       silhouette=step.silhouette,
+                                       mask=step.result.masks[0] if step.result.masks else None)
+    errors = None
+    if run.truth is not None:
+        x_true, j_true = run.truth(frame.index), run.source.truth_joints(frame.index)
+        rec.ground_truth = {"index": frame.index, "param_names": run.model.param_names,
+                            "params": x_true.tolist(), "joint_names": run.model.joint_names,
+                            "joints": j_true.tolist()}
+        if step.result is not None:
+            errors = rec.ground_truth["errors"] = pose_errors(run.model, step.params, run.camera,
+                                                              x_true, j_true)
+    step.timings_ms["log"] = 1e3 * (time.perf_counter() - clock)
+    rec.fit = _fit_dict(step, frame.time_s, run.model)
+    return rec, errors
+
+
+# ----------------------------------------------------------------------------- the tally
+@dataclass
+class Tally:
+    """Counts, IoUs, errors and times over a run's frames, for its :class:`Summary`."""
+
+    counts: dict = field(default_factory=lambda: {"frames": 0, "failed": 0, "recovered": 0,
+                                                  "no_person": 0, "start": 0})
+    ious: list = field(default_factory=list)
+    errors: list = field(default_factory=list)
+    stage_ms: dict = field(default_factory=dict)
+    frame_ms: list = field(default_factory=list)
+    source_ms: list = field(default_factory=list)
+
+    def add(self, step: Step, errors: dict | None, *, frame_ms: float, source_ms: float) -> None:
+        self.counts["frames"] += 1
+        self.counts[step.status] = self.counts.get(step.status, 0) + 1
+        self.counts["start"] += step.mode == "start"
+        if step.result is not None and np.isfinite(step.result.iou):
+            self.ious.append(step.result.iou)
+        if errors is not None:
+            self.errors.append(errors)
+        for k, v in step.timings_ms.items():
+            self.stage_ms[k] = self.stage_ms.get(k, 0.0) + v
+        self.frame_ms.append(frame_ms)
+        self.source_ms.append(source_ms)
+
+    def summary(self, output, seconds: float) -> Summary:
+        n = self.counts["frames"]
+        mean = lambda key: float(np.mean([e[key] for e in self.errors])) if self.errors else None  # noqa: E731
+        return Summary(
+            output=os.fspath(output), frames=n, seconds=seconds,
+            mean_iou=float(np.mean(self.ious)) if self.ious else None, failures=self.counts["failed"],
+            recoveries=self.counts["recovered"], no_person=self.counts["no_person"],
+            starts=self.counts["start"], joint_2d_px=mean("joint_2d_px"), joint_3d_mm=mean("joint_3d_mm"),
+            joint_angle_deg=mean("joint_angle_deg"),
+            stage_ms={k: v / n for k, v in self.stage_ms.items()} if n else {},
+            frame_ms=self.frame_ms, source_ms=self.source_ms)
+
+
+# ----------------------------------------------------------------------------- the loop
+def track(source, output, *, frames: int | None = None, start: int = 0, init=None, camera=None,
+          roi=None, background=None, images: bool = True, image_every: int = 1, progress: bool = True,
+          config: TrackerConfig = TrackerConfig(), model: BodyModel | None = None) -> Summary:
+    """Track the person in ``source`` and write every frame to the run log ``output``.
+
+    Parameters
+    ----------
+    source
+        A video file, a folder of images, ``None`` (the built-in demo), or an
+        opened source (:func:`~silpose.tracking.sources.open_source`).
+    output
+        The ``.mcap`` run log to write.
+    frames, start
+        Frames to track and the first one: applied when opening a path or
+        ``None``; for an opened source only recorded in the log.
+    init
+        Start pose: a parameter vector or a pose JSON file (else automatic).
+    camera
+        A :class:`Camera` or camera JSON file; default the source's own (the
+        demo's) or :func:`default_camera` (:func:`resolve_camera`).
+    roi
+        ``(x, y, w, h)`` of the subject in the first frame.
+    background
+        The empty scene: an image or image file; default the source's own (the
+        demo's), else the temporal median of 25 frames sampled over the source.
+    images, image_every
+        Log the input, silhouette and overlay images (every k-th frame).
+    progress
+        Show a progress bar on stderr.
+
+    Returns
+    -------
+    Summary
+
+    Raises
+    ------
+    KeyboardInterrupt
+        On Ctrl-C, after closing the log (every frame so far readable) and
+        saying on stderr how many frames it holds.
+    """
+    from tqdm import tqdm
+
+    run = open_run(source, frames=frames, start=start, init=init, camera=camera, roi=roi,
+                   background=background, config=config, model=model)
+    tally = Tally()
+    t0 = time.perf_counter()
+    bar = tqdm(run.source, total=_length(run.source), unit="frame",
+               desc="track", disable=not progress, file=sys.stderr, dynamic_ncols=True)
+    try:
+        with RunLog(output, metadata=run.metadata, images=images, image_every=image_every) as log:
+            done = time.perf_counter()
+            for frame in bar:
+                got = time.perf_counter()
+                step = run.tracker.step(frame.index, frame.image)
+                with_images = log.images and log.frames_written % log.image_every == 0
+                rec, errors = record_frame(run, frame, step, images=with_images)
+                log.write_frame(rec)
+                done_before, done = done, time.perf_counter()
+                tally.add(step, errors, frame_ms=1e3 * (done - got), source_ms=1e3 * (got - done_before))
+                if step.result is not None:
+                    bar.set_postfix(iou=f"{step.result.iou:.3f}", status=step.status, refresh=False)
+    except KeyboardInterrupt:  # the log is closed by now, every frame so far readable
+        print(f"interrupted: {tally.counts['frames']} frames in {output}", file=sys.stderr)
+        raise
+    finally:
+        bar.close()
+    return tally.summary(output, time.perf_counter() - t0)
