@@ -163,7 +163,17 @@ class BodyModel:
 
     @classmethod
     def default(cls, rings: int = 15, segments: int = 24) -> "BodyModel":
-        """The default 17-part body; ``rings × segments + 2`` nodes per part (6,154 by default)."""
+        """The default 17-part body; ``rings × segments + 2`` nodes per part (6,154 by default).
+
+        Examples
+        --------
+        >>> model = BodyModel.default()
+        >>> len(model.parts), model.n_nodes, len(model.param_names), int(model.estimated.sum())
+        (17, 6154, 195, 34)
+        >>> x = model.pose(l_knee=0.5)              # the rest pose with one joint bent (rad)
+        >>> model.joint_positions(x).shape[1]
+        3
+        """
         return cls(_default_parts(), rings, segments)
 
     # ------------------------------------------------------------------ parameter layout

@@ -62,7 +62,14 @@ class Camera:
     @classmethod
     def look_at(cls, eye, target, *, width: int, height: int, fov_y_deg: float = 50.0,
                 up=(0.0, 1.0, 0.0)) -> "Camera":
-        """A camera at ``eye`` looking at ``target`` with square pixels and a centred principal point."""
+        """A camera at ``eye`` looking at ``target`` with square pixels and a centred principal point.
+
+        Examples
+        --------
+        >>> cam = Camera.look_at((0, 1.0, 4.0), (0, 1.0, 0), width=640, height=480, fov_y_deg=50)
+        >>> [round(float(v), 1) for v in cam.project([[0, 1.0, 0]]).xy[0]]   # the target: the centre
+        [319.5, 239.5]
+        """
         eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
         if not 0 < fov_y_deg < 180:
             raise ValueError(f"fov_y_deg must be in (0, 180), got {fov_y_deg}")

@@ -251,7 +251,17 @@ def skeleton_smoothing(mask: np.ndarray, threshold: float | None = None) -> Smoo
 
 
 def smooth_silhouette(mask: np.ndarray, threshold: float | None = None) -> np.ndarray:
-    """The smoothed silhouette of :func:`skeleton_smoothing`, bool (H, W); only it is uncropped."""
+    """The smoothed silhouette of :func:`skeleton_smoothing`, bool (H, W); only it is uncropped.
+
+    Examples
+    --------
+    >>> from silpose.data import noisy, person_mask
+    >>> from silpose.engine.metrics import iou
+    >>> truth = person_mask(240, 320)
+    >>> raw = noisy(truth, seed=0)
+    >>> iou(smooth_silhouette(raw), truth) > iou(raw, truth)   # the noise is smoothed away
+    True
+    """
     mask, threshold = _checked(mask, threshold)
     kept, box, stages = _smoothing(mask, threshold)
     return kept if box is None else _uncrop(stages[-1], box, mask.shape)
