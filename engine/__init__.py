@@ -1,6 +1,7 @@
 """Model, camera, silhouettes, likelihood and fitting, composed from silpose.kernels."""
 
 from .body import BodyModel
+from .calibration import load_calibration, save_calibration
 from .camera import Camera
 from .fit import FitResult, fit_frame
 from .metrics import iou, pose_errors
@@ -14,4 +15,5 @@ from .smoothing import skeleton_smoothing, smooth_silhouette
 __all__ = ["BodyModel", "Camera", "FitResult", "fit_frame", "iou", "pose_errors", "TERMS", "Evaluation",
            "OptimizeResult", "minimize", "ModelProjection", "project_model", "draw_model",
            "draw_overlay", "render_silhouette", "SilhouetteExtractor", "Subject",
-           "extract_silhouette", "select_subject", "skeleton_smoothing", "smooth_silhouette"]
+           "extract_silhouette", "select_subject", "skeleton_smoothing", "smooth_silhouette",
+           "load_calibration", "save_calibration"]
