@@ -33,11 +33,21 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".p
 
 @dataclass(frozen=True)
 class Frame:
-    """One frame: index in the source, time in seconds, BGR uint8 image ``(H, W, 3)``."""
+    """One frame: index in the source, time in seconds, BGR uint8 image ``(H, W, 3)``.
+
+    A multi-view source's frame also holds ``views``, every view's image in the
+    order of the source's ``cameras``; ``image`` is then the first of them.
+    """
 
     index: int
     time_s: float
     image: np.ndarray
+    views: tuple = ()
+
+    @property
+    def images(self) -> tuple:
+        """Every view's image (one for a single-view source)."""
+        return self.views or (self.image,)
 
 
 def natural_key(name: str) -> list:
