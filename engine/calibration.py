@@ -115,6 +115,36 @@ def _toml_numbers(values) -> str:
     return "[" + ", ".join(repr(float(x)) for x in np.ravel(values)) + "]"
 
 
+def match_views(views, names) -> list[CalibratedView]:
+    """The view for each of ``names`` (video file stems, say), by name or else by the file's order.
+
+    A name picks the view called so, else the view with the longest name it
+    contains (``walk_cam10`` picks ``cam10`` over ``cam1``). When no name
+    matches and there are as many names as views, the views go in file order.
+
+    Examples
+    --------
+    >>> from silpose.engine import Camera
+    >>> from silpose.engine.calibration import CalibratedView, match_views
+    >>> views = [CalibratedView(n, Camera(50, 50, 32, 24, 64, 48)) for n in ("cam1", "cam10")]
+    >>> [v.name for v in match_views(views, ["walk_cam10", "walk_cam1"])]
+    ['cam10', 'cam1']
+    """
+    by_name = {v.name: v for v in views}
+    contained = lambda n: max((v for v in views if v.name in n), key=lambda v: len(v.name), default=None)
+    picked = [by_name.get(n) or contained(n) for n in names]
+    if not any(picked) and len(names) == len(views):
+        return list(views)
+    missing = [n for n, v in zip(names, picked) if v is None]
+    if missing:
+        raise UserError(f"no camera in the calibration matches {missing} (cameras: {list(by_name)})",
+                        param="names")
+    if len({v.name for v in picked}) < len(picked):
+        raise UserError(f"names {list(names)} pick cameras {[v.name for v in picked]}: one camera each",
+                        param="names")
+    return picked
+
+
 def align_world(views, up="y", *, floor: float = 0.0, unit: float = 1.0) -> list[CalibratedView]:
     """Move the cameras of a world with up axis ``up`` into silpose's world: y up, floor y = 0, metres.
 
@@ -171,8 +201,8 @@ class Undistorter:
 
     def __call__(self, frame: np.ndarray) -> np.ndarray:
         if frame.shape[:2] != self.shape:
-            raise UserError(f"view {self.name!r}: frame is {frame.shape[1]}x{frame.shape[0]} but its calibration "
-                            f"is {self.shape[1]}x{self.shape[0]}", param="frames")
+            raise UserError(f"view {self.name!r}: frame is {frame.shape[1]}x{frame.shape[0]} but its "
+                            f"calibration is {self.shape[1]}x{self.shape[0]}", param="frames")
         return frame if self.maps is None else cv2.remap(frame, *self.maps, cv2.INTER_LINEAR)
 
 
@@ -197,7 +227,7 @@ def _read(where: str):
         raise UserError(f"{where}: not valid {ext[1:].upper()} ({str(exc).splitlines()[0]})") from None
     except (cv2.error, SystemError):  # cv2 raises either on a malformed file
         raise UserError(f"{where}: not a valid OpenCV FileStorage {ext[1:].upper()} file") from None
-    raise UserError(f"{where}: unknown calibration format {ext!r} (expected .toml, .yml, .yaml, .xml or .json)")
+    raise UserError(f"{where}: unknown calibration format {ext!r} (expected .toml, .yml, .yaml, .xml, .json)")
 
 
 def _node(node):
@@ -246,12 +276,14 @@ def _view(entry: dict, key: str, where: str) -> CalibratedView:
     if _key(entry, "matrix") or "fx" not in entry:
         K = _field(entry, "matrix", where, (3, 3))
         if not np.allclose(K[[0, 1, 2, 2, 2], [1, 0, 0, 1, 2]], (0, 0, 0, 0, 1), rtol=0, atol=1e-9):
-            raise UserError(f"{where}: 'matrix' must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], got {K.tolist()}")
+            raise UserError(f"{where}: {_key(entry, 'matrix')!r} must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], "
+                            f"got {K.tolist()}")
     else:
         fx, fy, cx, cy = (_field(entry, k, where, ()) for k in ("fx", "fy", "cx", "cy"))
         K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
     pair = next((p for p in _SIZES if p[0] in entry), None)
-    size = _field(entry, "size", where, (2,)) if pair is None else np.array([_field(entry, k, where, ()) for k in pair])
+    size = (_field(entry, "size", where, (2,)) if pair is None
+            else np.array([_field(entry, k, where, ()) for k in pair]))
     if np.any(size < 1) or np.any(size != np.round(size)):
         raise UserError(f"{where}: image size must be 2 whole numbers >= 1, got {size.tolist()}")
     fisheye = entry.get("fisheye", False) in (True, "true")

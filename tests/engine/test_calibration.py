@@ -192,12 +192,12 @@ BAD = {
                        "camera 'cam_2' lacks 'matrix' (or 'K', 'camera_matrix')"),
     "ragged matrix": ("c.toml", GOOD.replace("[0, 50.0, 24]", "[0, 50.0]"), "'matrix' must be numbers"),
     "text in matrix": ("c.toml", GOOD.replace("50.0, 0, 32", '"fifty", 0, 32'), "'matrix' must be numbers"),
-    "skewed matrix": ("c.toml", GOOD.replace("50.0, 0, 32", "50.0, 0.5, 32"), "'matrix' must be [[fx, 0, cx]"),
+    "skewed matrix": ("c.toml", GOOD.replace("50.0, 0, 32", "50.0, 0.5, 32"), "'matrix' must be [[fx, 0,"),
     "rvec of 2": ("c.toml", GOOD.replace("rotation = [0.0, 0.0, 0.0]", "rotation = [0.1, 0.2]"),
                   "'rotation' must be 3 numbers"),
-    "R not a rotation": ("c.yml", yaml_with(R=2 * np.eye(3)), "'R' must be 3 numbers (Rodrigues) or a 3x3 rotation"),
+    "R not a rotation": ("c.yml", yaml_with(R=2 * np.eye(3)), "'R' must be 3 numbers (Rodrigues) or a 3x3"),
     "R a reflection": ("c.yml", yaml_with(R=np.diag([1.0, 1.0, -1.0])), "'R' must be"),
-    "3 distortions": ("c.toml", GOOD.replace("0.0, 0.0, 0.0, 0.0, 0.0", "0.1, 0.0, 0.0"), "'distortions' must have"),
+    "3 distortions": ("c.toml", GOOD.replace("0.0, 0.0, 0.0, 0.0, 0.0", "0.1, 0, 0"), "'distortions' must have"),
     "zero size": ("c.toml", GOOD.replace("[64, 48]", "[0, 48]"), "image size must be 2 whole numbers"),
     "short translation": ("c.toml", GOOD.replace("[0.0, 0.0, 3.0]", "[0.0, 3.0]"), "'translation' must be 3"),
     "no cameras": ("c.toml", "[metadata]\nerror = 0.1\n", "no cameras found"),
@@ -235,3 +235,33 @@ def test_missing_file_and_bad_up_give_one_line(tmp_path):
 
 def test_docstring_examples_run():
     assert doctest.testmod(calibration).failed == 0
+
+
+def test_views_match_names_or_else_file_order():
+    views = [CalibratedView(n, Camera(50, 50, 32, 24, 64, 48)) for n in ("cam1", "cam10", "top")]
+    pick = lambda names: [v.name for v in calibration.match_views(views, names)]
+    assert pick(["top", "cam1"]) == ["top", "cam1"]
+    assert pick(["walk_cam10.mp4", "walk_cam1.mp4", "walk_top.mp4"]) == ["cam10", "cam1", "top"]
+    assert pick(["a", "b", "c"]) == ["cam1", "cam10", "top"]
+    with pytest.raises(UserError, match=r"no camera in the calibration matches \['side'\]"):
+        pick(["top", "side"])
+    with pytest.raises(UserError, match="one camera each"):
+        pick(["top", "top_again"])
+    with pytest.raises(UserError, match=r"matches \['a', 'b'\]"):
+        pick(["a", "b"])
+
+
+def test_pose2sim_and_anipose_spellings_load(tmp_path):
+    """Float sizes and 4 coefficients (Pose2Sim), trailing commas and a table key unlike the name (anipose)."""
+    (tmp_path / "c.toml").write_text(
+        '[cam_01]\nname = "M11139"\nsize = [ 1920.0, 1080.0]\n'
+        'matrix = [ [ 1237.03, 0.0, 951.80], [ 0.0, 1239.26, 528.53], [ 0.0, 0.0, 1.0]]\n'
+        'distortions = [ -0.1306, 0.1340, 0.00019, -0.00102]\nrotation = [ 0.9619, 1.5294, 0.5242]\n'
+        'translation = [ -0.6271, -0.4860, 1.6648]\nfisheye = false\n\n'
+        '[cam_1]\nname = "B"\nsize = [ 1280, 720,]\nmatrix = [ [ 900.0, 0.0, 640.0,], [ 0.0, 900.0, 360.0,],'
+        ' [ 0.0, 0.0, 1.0,],]\ndistortions = [ -0.2, 0.05, 0.0, 0.0, 0.0,]\nrotation = [ 0.1, 0.2, 0.3,]\n'
+        'translation = [ 0.5, 0.1, 3.0,]\n\n[metadata]\nadjusted = false\nerror = 0.41\n')
+    a, b = load_calibration(tmp_path / "c.toml")
+    assert (a.name, a.camera.shape, a.distortion.size) == ("M11139", (1080, 1920), 4)
+    assert (b.name, b.camera.shape, b.distortion.size) == ("B", (720, 1280), 5)
+    np.testing.assert_allclose(a.camera.t, (-0.6271, -0.4860, 1.6648), rtol=0, atol=0)
