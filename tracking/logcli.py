@@ -7,8 +7,8 @@ a truncated log too (``info`` says so and how many frames it recovered).
 from __future__ import annotations
 
 import argparse
-import csv
 import json
+import os
 import sys
 from typing import Iterable
 
@@ -69,42 +69,25 @@ def cmd_frames(args) -> int:
 
 
 # ----------------------------------------------------------------------------- export
-def export_rows(run: str) -> list[dict]:
-    """One flat row per frame: metrics, ``term.*``, ``ms.*``, the parameters by name,
-    and ``true.*`` where the frame has a ground truth with ``param_names``/``params``."""
-    from .log import read_log
-
-    rows = []
-    for f in read_log(run):
-        fit = f.fit
-        row = {"index": f.index, "time_s": f.time_s,
-               **{k: fit.get(k) for k in ("status", "iou", "energy", "iterations", "lambda")},
-               **{f"term.{k}": v for k, v in (fit.get("terms") or {}).items()},
-               **{f"ms.{k}": v for k, v in (fit.get("timings_ms") or {}).items()},
-               **dict(zip(fit["param_names"], fit["params"]))}
-        gt = f.ground_truth or {}
-        row.update({f"true.{k}": v for k, v in zip(gt.get("param_names", ()), gt.get("params", ()))})
-        rows.append(row)
-    return rows
-
-
 def cmd_export(args) -> int:
-    rows = export_rows(args.run)
-    out = open(args.output, "w", newline="") if args.output else sys.stdout
-    try:
-        if args.format == "json":
-            json.dump(rows, out, indent=1)
-            out.write("\n")
-        else:
-            columns = list(dict.fromkeys(k for row in rows for k in row))
-            writer = csv.DictWriter(out, fieldnames=columns, restval="")
-            writer.writeheader()
-            writer.writerows(rows)
-    finally:
-        if out is not sys.stdout:
-            out.close()
-    if args.output:
-        print(f"wrote {len(rows)} frames to {args.output}", file=sys.stderr)
+    from .log.export import export
+
+    result = export(args.run, args.format, units=args.units,
+                    name=os.path.basename(args.output) if args.output else None)
+    if args.output:  # written only once the whole export is in hand
+        try:
+            with open(args.output, "w", newline="") as out:
+                out.write(result.text)
+        except OSError as exc:
+            raise UserError(f"cannot write {args.output!r}: {exc.strerror or exc}") from None
+        units = f" ({result.units})" if result.units else ""
+        print(f"wrote {result.frames} frames to {args.output}{units}", file=sys.stderr)
+    else:
+        sys.stdout.write(result.text)
+    if result.interpolated:
+        print(f"interpolated {len(result.interpolated)} frames without a good fit: "
+              f"{', '.join(map(str, result.interpolated[:20]))}"
+              f"{' ...' if len(result.interpolated) > 20 else ''}", file=sys.stderr)
     return 0
 
 
@@ -209,8 +192,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     q = add("info", cmd_info, "frames, time span, channels, statistics and configuration")
     q.add_argument("--json", action="store_true", help="print the summary as JSON")
     add("frames", cmd_frames, "one row per frame: index, time, status, IoU, energy, iterations, ms")
-    q = add("export", cmd_export, "poses (one column per parameter) and metrics as CSV or JSON")
-    q.add_argument("--format", choices=("csv", "json"), default="csv")
+    q = add("export", cmd_export, "poses and metrics as CSV or JSON, motion as BVH or TRC "
+                                  "(columns: docs/OUTPUTS.md)")
+    q.add_argument("--format", choices=("csv", "json", "bvh", "trc"), default="csv",
+                   help="csv/json: a row per frame; bvh: skeleton animation; trc: joint markers")
+    q.add_argument("--units", choices=("mm", "cm", "m"),
+                   help="length unit of bvh (default cm) and trc (default mm)")
     q.add_argument("-o", "--output", metavar="FILE", help="output file; default standard output")
     q = add("render", cmd_render, "an overlay video (mp4) from the /overlay images")
     q.add_argument("-o", "--output", default="overlay.mp4", metavar="FILE.mp4")

@@ -14,7 +14,8 @@ from typing import Callable
 
 import numpy as np
 
-from .encode import image_message, scene_message, transforms_message
+from .encode import (annotations_message, calibration_message, image_message, scene_message,
+                     transforms_message)
 from .schema import (CHANNELS, FIT_SCHEMA, IMAGE_TOPICS, JSON_SCHEMAS, QUEUED_FRAMES, ChannelSpec,
                      FrameRecord, protobuf_classes)
 
@@ -256,10 +257,15 @@ class RunLog:
                 if img is not None:  # the mask losslessly, the pictures as JPEG
                     fmt = "png" if name == "silhouette" else "jpeg"
                     messages.append((topic, image_message(t, img, fmt, jpeg_quality=self.jpeg_quality)))
+            if rec.annotations is not None:
+                messages.append(("/camera/annotations", annotations_message(t, rec.annotations)))
+        cameras = () if rec.calibration is None else (rec.calibration,)
+        for cal in cameras:
+            messages.append(("/camera/calibration", calibration_message(t, cal)))
         if rec.parts:
             messages.append(("/model/scene", scene_message(t, rec.parts)))
-        if rec.joints:
-            messages.append(("/model/transforms", transforms_message(t, rec.joints)))
+        if rec.joints or cameras:
+            messages.append(("/model/transforms", transforms_message(t, rec.joints, cameras)))
         if truth is not None:
             messages.append(("/ground_truth", truth))
         messages.append(("/fit", fit))
