@@ -92,12 +92,24 @@ def cmd_smooth(args) -> int:
 
 # ----------------------------------------------------------------------------- track
 def cmd_track(args) -> int:
-    from silpose.tracking.run import resolve_camera, track
+    from silpose.tracking.run import resolve_cameras, track
     from silpose.tracking.sources import open_source
+    from silpose.tracking.views import open_views
 
-    source = open_source(args.source, start=args.start, frames=args.frames)
-    camera = resolve_camera(source, args.camera, fov_y_deg=args.fov, eye=_floats(args.eye, 3, "--eye"),
-                            target=_floats(args.target, 3, "--target"))
+    if len(args.sources) > 1 or args.calibration:
+        if not args.calibration:
+            raise UserError(f"{len(args.sources)} videos need --calibration (their cameras)")
+        if args.camera:
+            raise UserError("--camera is for one video; several take --calibration")
+        offsets = [int(v) for v in _floats(args.offsets, len(args.sources), "--offsets")] if args.offsets else None
+        source = open_views(args.sources, args.calibration, start=args.start, frames=args.frames,
+                            offsets=offsets, up=args.up, floor=args.floor, unit=args.unit)
+        camera = source.cameras
+    else:
+        source = open_source(args.sources[0] if args.sources else None, start=args.start,
+                             frames=args.frames, views=args.views)
+        camera = resolve_cameras(source, [args.camera] if args.camera else None, fov_y_deg=args.fov,
+                                 eye=_floats(args.eye, 3, "--eye"), target=_floats(args.target, 3, "--target"))
     roi = tuple(int(v) for v in _floats(args.roi, 4, "--roi")) if args.roi else None
     if args.image_every < 1:
         raise UserError(f"--image-every must be >= 1, got {args.image_every}")
@@ -138,9 +150,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="smooth.png", help="output panel PNG")
     p.set_defaults(func=cmd_smooth)
 
-    p = sub.add_parser("track", help="track a person through a video, a folder of images or the demo")
-    p.add_argument("source", nargs="?", metavar="SOURCE", help="video file or folder of images; "
-                   "none: the built-in demo")
+    p = sub.add_parser("track", help="track a person through videos, folders of images, mocap or the demo")
+    p.add_argument("sources", nargs="*", metavar="SOURCE", help="video file or folder of images (several, "
+                   "one per view, with --calibration), or mocap:CLIP; none: the built-in demo")
     p.add_argument("-o", "--output", required=True, metavar="RUN.mcap", help="run log to write")
     p.add_argument("--frames", type=int, metavar="N", help="track at most N frames")
     p.add_argument("--start", type=int, default=0, metavar="K", help="first frame index")
@@ -156,6 +168,16 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--fov", type=float, default=55.0, help="vertical field of view, degrees")
     g.add_argument("--eye", default="0,1.2,5", help="camera position x,y,z in metres (floor: y = 0)")
     g.add_argument("--target", default="0,1.2,0", help="point looked at x,y,z in metres")
+    g = p.add_argument_group("several views")
+    g.add_argument("--calibration", metavar="CALIB", help="cameras of the videos: anipose/Pose2Sim TOML, "
+                   "OpenCV YAML/JSON or a list of camera JSONs; matched by name, else by order")
+    g.add_argument("--offsets", metavar="k1,k2,...", help="per video, its frame index of the first "
+                   "video's frame 0 (default all 0)")
+    g.add_argument("--up", default="y", help="the calibration world's up axis: x, y, z, -z, ... (default y)")
+    g.add_argument("--floor", type=float, default=0.0, help="the floor's height along --up, file units")
+    g.add_argument("--unit", type=float, default=1.0, help="metres per calibration unit (0.001: mm)")
+    g.add_argument("--views", type=int, default=1, metavar="N",
+                   help="views rendered by the demo or a mocap source (1 or more, default 1)")
     p.set_defaults(func=cmd_track)
 
     from silpose.tracking import batch, logcli

@@ -27,7 +27,7 @@ from .sources import Frame
 from .tracker import Step, Tracker, TrackerConfig
 
 __all__ = ["Run", "Summary", "Tally", "default_camera", "open_run", "record_frame", "resolve_camera",
-           "scene", "track"]
+           "resolve_cameras", "scene", "track", "view_names"]
 
 #: Frames of the source sampled for the background's temporal median.
 BACKGROUND_SAMPLES = 25
@@ -51,24 +51,43 @@ def default_camera(width: int, height: int, *, fov_y_deg: float = 55.0, eye=(0.0
 
 
 def resolve_camera(source, camera=None, **default) -> Camera:
-    """The camera of a run: ``camera`` (a :class:`Camera` or a camera JSON file) if
-    given, else the source's own (the demo's), else :func:`default_camera` with
-    ``default``'s keywords; checked against the frame size.
+    """The camera of a single-view run: ``camera`` (a :class:`Camera` or a camera JSON
+    file) if given, else the source's own (the demo's), else :func:`default_camera`
+    with ``default``'s keywords; checked against the frame size.
 
     Raises
     ------
     UserError
         A camera whose image size is not the frames'.
     """
-    size = tuple(source.size)
-    if camera is None:
-        camera = getattr(source, "camera", None) or default_camera(*size, **default)
-    elif not isinstance(camera, Camera):
-        camera = Camera.load(camera)
-    if (camera.width, camera.height) != size:
-        raise UserError(f"the camera is {camera.width}x{camera.height}, the frames {size[0]}x{size[1]}",
-                        param="camera")
-    return camera
+    return resolve_cameras(source, None if camera is None else [camera], **default)[0]
+
+
+def resolve_cameras(source, cameras=None, **default) -> list[Camera]:
+    """The cameras of a run, one per view: ``cameras`` (Cameras or camera JSON files) if
+    given, else the source's own (``cameras``, or ``camera`` for one view), else
+    :func:`default_camera`; each checked against its view's frame size.
+
+    Raises
+    ------
+    UserError
+        As many cameras as the source has views, or a camera whose image size is
+        not its frames'.
+    """
+    views = len(getattr(source, "cameras", None) or [None])
+    if cameras is None:
+        cameras = getattr(source, "cameras", None) or [getattr(source, "camera", None)
+                                                        or default_camera(*source.size, **default)]
+    cameras = [c if isinstance(c, Camera) else Camera.load(c) for c in cameras]
+    if len(cameras) != views:
+        raise UserError(f"{len(cameras)} cameras for {views} views", param="camera")
+    sizes = getattr(source, "sizes", None) or [tuple(source.size)] * views
+    for v, (cam, size) in enumerate(zip(cameras, sizes)):
+        if (cam.width, cam.height) != tuple(size):
+            which = f"camera {v}" if views > 1 else "the camera"
+            raise UserError(f"{which} is {cam.width}x{cam.height}, the frames {size[0]}x{size[1]}",
+                            param="camera")
+    return cameras
 
 
 @dataclass
@@ -117,9 +136,14 @@ class Run:
 
     source: object
     model: BodyModel
-    camera: Camera
+    cameras: list
     tracker: Tracker
     metadata: dict
+
+    @property
+    def camera(self) -> Camera:
+        """The first view's camera."""
+        return self.cameras[0]
 
     @property
     def truth(self):
@@ -150,21 +174,26 @@ def _length(source) -> int | None:
         return None
 
 
-def _extractor(source, background, config: TrackerConfig) -> tuple[SilhouetteExtractor, str]:
-    """The background model: given, the source's own, or learned over the source; and a note."""
+def _extractors(source, background, config: TrackerConfig, views: int) -> tuple[list, str]:
+    """Each view's background model: given, the source's own, or learned over the source;
+    and a note of which."""
     if background is not None:
+        if views > 1:
+            raise UserError("one background image for several views", param="background")
         image = _load_background(background, source.size)
-        return SilhouetteExtractor(image, min_area=config.min_area), "given"
-    if getattr(source, "background", None) is not None:
-        return SilhouetteExtractor(np.asarray(source.background), min_area=config.min_area), "the source's own"
+        return [SilhouetteExtractor(image, min_area=config.min_area)], "given"
+    own = getattr(source, "backgrounds", None) or (
+        [source.background] if getattr(source, "background", None) is not None else None)
+    if own is not None:
+        return [SilhouetteExtractor(np.asarray(b), min_area=config.min_area) for b in own], "the source's own"
     total = _length(source)
     stride = max(1, total // BACKGROUND_SAMPLES) if total else 5
-    extractor = SilhouetteExtractor(min_area=config.min_area).learn(
-        (f.image for f in source), BACKGROUND_SAMPLES, stride)
-    return extractor, f"temporal median of {BACKGROUND_SAMPLES} frames, every {stride}th"
+    extractors = [SilhouetteExtractor(min_area=config.min_area).learn(
+        (f.images[v] for f in source), BACKGROUND_SAMPLES, stride) for v in range(views)]
+    return extractors, f"temporal median of {BACKGROUND_SAMPLES} frames, every {stride}th"
 
 
-def _metadata(source, model: BodyModel, camera: Camera, config: TrackerConfig, **run) -> dict:
+def _metadata(source, model: BodyModel, cameras: list, config: TrackerConfig, **run) -> dict:
     size = getattr(source, "size", None)
     return {
         "command": "track",
@@ -172,7 +201,8 @@ def _metadata(source, model: BodyModel, camera: Camera, config: TrackerConfig, *
                    "fps": getattr(source, "fps", None), "size": list(size) if size else None},
         "run": run,
         "config": asdict(config),
-        "camera": camera.to_dict(),
+        "camera": cameras[0].to_dict(),
+        "views": [{"name": name, "camera": cam.to_dict()} for name, cam in zip(view_names(source), cameras)],
         "model": {"parts": [p.name for p in model.parts], "rings": model.rings, "segments": model.segments,
                   "params": len(model.param_names),
                   "estimated": [n for n, e in zip(model.param_names, model.estimated) if e]},
@@ -190,14 +220,25 @@ def open_run(source, *, frames: int | None = None, start: int = 0, init=None, ca
     if source is None or isinstance(source, (str, os.PathLike)):
         source = open_source(source, start=start, frames=frames)
     model = model or BodyModel.default()
-    camera = resolve_camera(source, camera)
+    cameras = resolve_cameras(source, None if camera is None else
+                              list(camera) if isinstance(camera, (list, tuple)) else [camera])
     if init is not None and not isinstance(init, np.ndarray):
         init = model.load_pose(init)
-    extractor, background_note = _extractor(source, background, config)
-    tracker = Tracker(model, camera, extractor, config=config, init=init, roi=roi)
-    metadata = _metadata(source, model, camera, config, start=start, frames=frames, roi=roi,
+    extractors, background_note = _extractors(source, background, config, len(cameras))
+    tracker = Tracker(model, cameras, extractors, config=config, init=init, roi=roi)
+    metadata = _metadata(source, model, cameras, config, start=start, frames=frames, roi=roi,
                          init="given" if init is not None else "automatic", background=background_note)
-    return Run(source, model, camera, tracker, metadata)
+    return Run(source, model, cameras, tracker, metadata)
+
+
+def view_names(source) -> list[str]:
+    """The names of a source's views: its ``view_names``, else ``camera`` for a single view
+    and ``view0``, ``view1``, ... for several."""
+    names = getattr(source, "view_names", None)
+    if names:
+        return list(names)
+    n = len(getattr(source, "cameras", None) or [None])
+    return ["camera"] if n == 1 else [f"view{v}" for v in range(n)]
 
 
 # ----------------------------------------------------------------------------- one frame's record
@@ -227,11 +268,17 @@ def _number(v) -> float | None:
     return float(v) if v is not None and np.isfinite(v) else None
 
 
-def _fit_dict(step: Step, time_s: float, model: BodyModel) -> dict:
+def _subject_dict(subject) -> dict | None:
+    return None if subject is None else {
+        "reason": subject.reason, "bbox": list(subject.bbox), "area": subject.area,
+        "overlap": subject.overlap, "candidates": subject.candidates}
+
+
+def _fit_dict(step: Step, time_s: float, model: BodyModel, names: list[str]) -> dict:
     res = step.result
-    subject = None if step.subject is None else {
-        "reason": step.subject.reason, "bbox": list(step.subject.bbox), "area": step.subject.area,
-        "overlap": step.subject.overlap, "candidates": step.subject.candidates}
+    subject = _subject_dict(step.subject)
+    views = [{"name": name, "iou": _number(v_iou), "subject": _subject_dict(s)}
+             for name, v_iou, s in zip(names, step.view_ious, step.subjects)]
     return {
         "index": step.index, "time_s": time_s,
         "param_names": model.param_names if res else [], "params": res.params.tolist() if res else [],
@@ -240,7 +287,7 @@ def _fit_dict(step: Step, time_s: float, model: BodyModel) -> dict:
         "iterations": res.iterations if res else 0, "lambda": _number(res.lam) if res else None,
         "status": step.status, "fit_status": res.status if res else None,
         "iou": _number(res.iou) if res else None, "mode": step.mode, "restarts": step.restarts,
-        "subject": subject, "timings_ms": dict(step.timings_ms),
+        "subject": subject, "views": views, "timings_ms": dict(step.timings_ms),
     }
 
 
@@ -257,7 +304,7 @@ def record_frame(run: Run, frame: Frame, step: Step, *, images: bool) -> tuple[F
         if images:
             rec.overlay = draw_overlay(frame.image, run.model, step.params, run.camera,
                                        silhouette=step.silhouette,
-                                       mask=step.result.masks[0] if step.result.masks else None)
+                                       mask=step.result.masks[0] if step.view_ious[0] is not None else None)
     errors = None
     if run.truth is not None:
         x_true, j_true = run.truth(frame.index), run.source.truth_joints(frame.index)
@@ -268,7 +315,7 @@ def record_frame(run: Run, frame: Frame, step: Step, *, images: bool) -> tuple[F
             errors = rec.ground_truth["errors"] = pose_errors(run.model, step.params, run.camera,
                                                               x_true, j_true)
     step.timings_ms["log"] = 1e3 * (time.perf_counter() - clock)
-    rec.fit = _fit_dict(step, frame.time_s, run.model)
+    rec.fit = _fit_dict(step, frame.time_s, run.model, view_names(run.source))
     return rec, errors
 
 
@@ -330,8 +377,9 @@ def track(source, output, *, frames: int | None = None, start: int = 0, init=Non
     init
         Start pose: a parameter vector or a pose JSON file (else automatic).
     camera
-        A :class:`Camera` or camera JSON file; default the source's own (the
-        demo's) or :func:`default_camera` (:func:`resolve_camera`).
+        A :class:`Camera` or camera JSON file, or a list of them, one per view
+        of a multi-view source; default the source's own (the demo's) or
+        :func:`default_camera` (:func:`resolve_cameras`).
     roi
         ``(x, y, w, h)`` of the subject in the first frame.
     background
@@ -365,7 +413,7 @@ def track(source, output, *, frames: int | None = None, start: int = 0, init=Non
             done = time.perf_counter()
             for frame in bar:
                 got = time.perf_counter()
-                step = run.tracker.step(frame.index, frame.image)
+                step = run.tracker.step(frame.index, frame.images)
                 with_images = log.images and log.frames_written % log.image_every == 0
                 rec, errors = record_frame(run, frame, step, images=with_images)
                 log.write_frame(rec)

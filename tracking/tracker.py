@@ -41,6 +41,7 @@ import numpy as np
 from silpose.engine import BodyModel, Camera, render_silhouette
 from silpose.engine.fit import FitResult, fit_frame
 from silpose.engine.likelihood import Observation
+from silpose.engine.metrics import iou
 from silpose.engine.silhouette import SilhouetteExtractor, Subject, smooth_silhouette
 
 __all__ = ["Step", "Tracker", "TrackerConfig"]
@@ -78,20 +79,31 @@ class TrackerConfig:
 
 @dataclass
 class Step:
-    """What the tracker did with one frame."""
+    """What the tracker did with one frame (per view: silhouettes, subjects, IoUs)."""
 
     index: int
     status: str                    # converged, max_iterations, ..., recovered, failed, no_person
     mode: str                      # "start" (automatic or given start), "track", or "none"
-    silhouette: np.ndarray         # the smoothed mask fitted (empty for no_person)
+    silhouettes: list              # per view, the smoothed mask fitted (empty where no subject)
     result: FitResult | None       # the fit kept (None for no_person)
-    subject: Subject | None
+    subjects: list                 # per view, the Subject chosen (None where none)
     restarts: int = 0
     timings_ms: dict = field(default_factory=dict)
+    view_ious: list = field(default_factory=list)  # per view, IoU of the kept fit (None where unseen)
 
     @property
     def params(self) -> np.ndarray | None:
         return None if self.result is None else self.result.params
+
+    @property
+    def silhouette(self) -> np.ndarray:
+        """The first view's silhouette."""
+        return self.silhouettes[0]
+
+    @property
+    def subject(self) -> Subject | None:
+        """The first view's subject."""
+        return self.subjects[0]
 
 
 def _iou_key(res: FitResult) -> tuple:
@@ -105,20 +117,29 @@ class Tracker:
 
     Parameters
     ----------
-    model, camera
-        The body model fitted (its ``estimated`` parameters) and the calibrated camera.
-    extractor : SilhouetteExtractor
-        With a background already (given or learned).
+    model
+        The body model fitted (its ``estimated`` parameters).
+    cameras : Camera or list of Camera
+        The calibrated camera of each view (one fit over all views per frame).
+    extractors : SilhouetteExtractor or list of SilhouetteExtractor
+        One per view, each with a background already (given or learned).
     config : TrackerConfig
     init : (P,) float, optional
         The pose to start from on the first frame (else the automatic start).
     roi : (x, y, w, h), optional
-        Where the subject is in the first frame (else the largest component).
+        Where the subject is in the first frame of the first view (else the
+        largest component, and in every other view the one that best overlaps
+        the first fit).
     """
 
-    def __init__(self, model: BodyModel, camera: Camera, extractor: SilhouetteExtractor, *,
+    def __init__(self, model: BodyModel, cameras, extractors, *,
                  config: TrackerConfig = TrackerConfig(), init=None, roi=None):
-        self.model, self.camera, self.extractor, self.config = model, camera, extractor, config
+        self.cameras = list(cameras) if isinstance(cameras, (list, tuple)) else [cameras]
+        self.extractors = list(extractors) if isinstance(extractors, (list, tuple)) else [extractors]
+        if len(self.cameras) != len(self.extractors):
+            raise ValueError(f"{len(self.cameras)} cameras but {len(self.extractors)} extractors")
+        self.model, self.config = model, config
+        self.camera = self.cameras[0]   # the view the automatic start stands the body in
         self.init = None if init is None else model.check(init)
         self.roi = roi
         self.good: deque[tuple[int, np.ndarray]] = deque(maxlen=2)   # (index, params) of the last good fits
@@ -133,8 +154,14 @@ class Tracker:
         self._reference_sigma = sigma
 
     # ------------------------------------------------------------------ one frame
-    def step(self, index: int, image: np.ndarray) -> Step:
-        """Extract, smooth, predict, fit, check and if needed recover or restart, for one frame."""
+    def step(self, index: int, images) -> Step:
+        """Extract, smooth, predict, fit, check and if needed recover or restart, for one frame.
+
+        ``images`` holds one image per view (a single image for one view).
+        """
+        images = [images] if isinstance(images, np.ndarray) else list(images)
+        if len(images) != len(self.cameras):
+            raise ValueError(f"{len(images)} images for {len(self.cameras)} views")
         timings = {}
         clock = time.perf_counter()
 
@@ -146,20 +173,19 @@ class Tracker:
 
         tracking = bool(self.good)
         prediction = self.predict(index) if tracking else None
-        prior = render_silhouette(self.model, prediction, self.camera) if tracking else None
+        priors = [render_silhouette(self.model, prediction, cam) if tracking else None for cam in self.cameras]
         lap("predict")
-        roi = self.roi if not self._fitted else None        # the user's box picks the first subject
-        raw = self.extractor(image, roi=roi, prior=prior)
-        subject = self.extractor.last_info
-        if subject is None and prior is not None:      # the person moved off the prediction
-            raw = self.extractor.reselect()              # the same frame's foreground, no prior
-            subject = self.extractor.last_info
+        raws, subjects = self._extract(images, priors)
         lap("extract")
-        if subject is None or subject.area < self.config.min_area:
+        seen = [v for v, s in enumerate(subjects) if s is not None and s.area >= self.config.min_area]
+        if not seen or 0 not in seen and not tracking:  # the first view places the automatic start
             self.lose()
-            return Step(index, "no_person", "none", np.zeros_like(raw), None, subject, 0, timings)
-        mask = smooth_silhouette(raw, self.config.smoothing)
-        target = Observation(self.camera, mask)  # its distance field serves every fit of the frame
+            return Step(index, "no_person", "none", [np.zeros_like(r) for r in raws], None, subjects, 0,
+                        timings, [None] * len(images))
+        masks = [smooth_silhouette(r, self.config.smoothing) if v in seen else np.zeros_like(r)
+                 for v, r in enumerate(raws)]
+        # each Observation's distance field serves every fit of the frame
+        target = [Observation(self.cameras[v], masks[v]) for v in seen]
         lap("smooth")
         fits: list[FitResult] = []
         if tracking:
@@ -186,7 +212,24 @@ class Tracker:
         timings["distance"] = distance
         self._fitted = True
         status = self._judge(index, best, recovered=recovered)
-        return Step(index, status, mode, mask, best, subject, restarts, timings)
+        view_ious = [None] * len(images)
+        for v, fitted in zip(seen, best.masks or []):
+            view_ious[v] = iou(fitted, masks[v])
+        return Step(index, status, mode, masks, best, subjects, restarts, timings, view_ious)
+
+    def _extract(self, images: list, priors: list) -> tuple[list, list]:
+        """Each view's raw silhouette and subject: the prior's component (the ``roi``'s in the
+        first view of the first frame); where the person left the prior, the frame's best
+        component without it."""
+        raws, subjects = [], []
+        for v, (extractor, image, prior) in enumerate(zip(self.extractors, images, priors)):
+            roi = self.roi if not self._fitted and v == 0 else None   # the user's box picks the subject
+            raw = extractor(image, roi=roi, prior=prior)
+            if extractor.last_info is None and prior is not None:    # the person moved off the prediction
+                raw = extractor.reselect()                            # the same frame's foreground, no prior
+            raws.append(raw)
+            subjects.append(extractor.last_info)
+        return raws, subjects
 
     def _judge(self, index: int, best: FitResult, *, recovered: bool) -> str:
         """The frame's status; a good fit joins the track, a failed one counts towards a restart."""
@@ -235,10 +278,10 @@ class Tracker:
         """Failed, or an IoU below ``retry_iou``: worth the restarts."""
         return self.failed(res) or res.iou < self.config.retry_iou
 
-    def _fit(self, target: Observation, init, fits: list, iterations: int | None = None, *,
+    def _fit(self, target: list[Observation], init, fits: list, iterations: int | None = None, *,
              reference=None) -> FitResult:
         init = np.clip(init, *self.model.limits)  # a previous fit may end a hair past a bound
-        res = fit_frame(self.model, self.camera, target, init, terms=self.config.terms,
+        res = fit_frame(self.model, [t.camera for t in target], target, init, terms=self.config.terms,
                         max_iterations=iterations or self.config.max_iterations,
                         reference=reference if self.config.reference else None,
                         reference_sigma=self._reference_sigma, rest=self.config.rest_prior)
@@ -254,12 +297,12 @@ class Tracker:
         lo, hi = self.model.limits
         return [np.clip(x + rng.normal(0.0, 1.0, x.shape) * sigma, lo, hi) for _ in range(cfg.restarts)]
 
-    def start(self, target: Observation, fits: list) -> FitResult:
+    def start(self, target: list[Observation], fits: list) -> FitResult:
         """The first fit of a track: from ``init`` if given (once), else the automatic start."""
         if self.init is not None:
             init, self.init = self.init, None
             return self._fit(target, init, fits, reference=init)
-        candidates = self.start_candidates(target.silhouette)
+        candidates = self.start_candidates(target[0].silhouette)   # the first view's, seen (step)
         quick = sorted((self._fit(target, x, fits, self.config.start_iterations) for x in candidates),
                        key=_iou_key, reverse=True)
         return max([self._fit(target, q.params, fits, reference=q.params)
