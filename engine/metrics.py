@@ -21,7 +21,14 @@ import numpy as np
 from .body import BodyModel
 from .camera import Camera
 
-__all__ = ["iou", "pose_errors"]
+__all__ = ["EVAL_JOINTS", "align_similarity", "angle_errors", "eval_joints", "iou", "mpjpe", "pa_mpjpe",
+           "pose_errors", "sequence_summary"]
+
+#: The 15 joints accuracy is measured on, as HumanEva and Human3.6M do: label → body joint name.
+EVAL_JOINTS = {"pelvis": "root", "thorax": "thorax", "head": "skull",
+               "l_shoulder": "l_shoulder", "r_shoulder": "r_shoulder", "l_elbow": "l_elbow", "r_elbow": "r_elbow",
+               "l_wrist": "l_wrist", "r_wrist": "r_wrist", "l_hip": "l_hip", "r_hip": "r_hip",
+               "l_knee": "l_knee", "r_knee": "r_knee", "l_ankle": "l_ankle", "r_ankle": "r_ankle"}
 
 
 def iou(a: np.ndarray, b: np.ndarray) -> float:
@@ -56,3 +63,101 @@ def pose_errors(model: BodyModel, params, camera: Camera, truth_params, truth_jo
     diff = np.angle(np.exp(1j * (np.asarray(params)[angles] - np.asarray(truth_params)[angles])))
     return {"joint_2d_px": float(e2d), "joint_3d_mm": float(e3d),
             "joint_angle_deg": float(np.degrees(np.abs(diff)).mean())}
+
+
+def eval_joints(model: BodyModel) -> np.ndarray:
+    """Rows of :meth:`BodyModel.joint_positions` for the 15 :data:`EVAL_JOINTS`, in their order."""
+    return np.array([model.joint_names.index(name) for name in EVAL_JOINTS.values()])
+
+
+def mpjpe(est, truth) -> np.ndarray:
+    """Mean per-joint position error (mm) of each frame: ``est``, ``truth`` (F, J, 3) or (J, 3) in metres."""
+    return 1e3 * np.linalg.norm(np.asarray(est, float) - np.asarray(truth, float), axis=-1).mean(-1)
+
+
+def align_similarity(est, truth) -> np.ndarray:
+    """``est`` (J, 3) moved by the similarity ``s R est + t`` nearest ``truth`` in least squares.
+
+    Umeyama's closed form: the SVD of the centred cross-covariance, with the
+    reflection excluded.
+    """
+    est, truth = np.asarray(est, float), np.asarray(truth, float)
+    me, mt = est.mean(0), truth.mean(0)
+    E, T = est - me, truth - mt
+    U, S, Vt = np.linalg.svd(T.T @ E)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    R = U @ D @ Vt
+    s = np.trace(np.diag(S) @ D) / max((E * E).sum(), 1e-300)
+    return s * E @ R.T + mt
+
+
+def pa_mpjpe(est, truth) -> np.ndarray:
+    """MPJPE (mm) of each frame after aligning it to the truth by a similarity (:func:`align_similarity`).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> truth = np.random.default_rng(0).normal(size=(15, 3))
+    >>> round(float(pa_mpjpe(2 * truth[None] + 1, truth[None])[0]), 6)
+    0.0
+    """
+    est, truth = np.asarray(est, float), np.asarray(truth, float)
+    if est.ndim == 2:
+        return pa_mpjpe(est[None], truth[None])[0]
+    return np.array([mpjpe(align_similarity(e, t), t) for e, t in zip(est, truth)])
+
+
+def angle_errors(model: BodyModel, params, truth_params) -> np.ndarray:
+    """Mean absolute articulation-angle error (°) of each frame (F, P), the root's rotation excluded."""
+    angles = slice(6, model.n_joint)
+    diff = np.asarray(params, float)[..., angles] - np.asarray(truth_params, float)[..., angles]
+    return np.degrees(np.abs(np.angle(np.exp(1j * diff)))).mean(-1)
+
+
+def sequence_summary(est_joints, truth_joints, *, est_2d=None, truth_2d=None, angle_deg=None, ious=None,
+                     fail_mm: float = 150.0) -> dict:
+    """The accuracy of a tracked sequence from per-frame arrays.
+
+    Parameters
+    ----------
+    est_joints, truth_joints : (F, J, 3)
+        Estimated and true 3D joints (metres), e.g. the :data:`EVAL_JOINTS`.
+    est_2d, truth_2d : (F, J, 2), optional
+        Their image positions (pixels).
+    angle_deg, ious : (F,), optional
+        Per-frame joint-angle error (:func:`angle_errors`) and silhouette IoU.
+    fail_mm : float
+        A frame fails when its MPJPE exceeds this.
+
+    Returns
+    -------
+    dict
+        ``mpjpe_mm``, ``pa_mpjpe_mm``, ``joint_2d_px``, ``joint_angle_deg``,
+        ``iou`` (means; None where not given), ``failures`` (runs of failed
+        frames), ``recover_frames`` (mean length of the runs that ended, None
+        if none did), ``unrecovered`` (1 if the sequence ends failed) and
+        ``drift`` (mean MPJPE of the last third over the first third).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> truth = np.zeros((6, 15, 3))
+    >>> est = truth.copy(); est[2:4, :, 0] = 0.2             # two frames 200 mm off
+    >>> s = sequence_summary(est, truth)
+    >>> s["failures"], s["recover_frames"], round(s["mpjpe_mm"], 1)
+    (1, 2.0, 66.7)
+    """
+    err = mpjpe(est_joints, truth_joints)
+    failed = np.concatenate([[False], err > fail_mm, [False]])
+    starts, ends = np.flatnonzero(~failed[:-1] & failed[1:]), np.flatnonzero(failed[:-1] & ~failed[1:])
+    ended = ends < len(err)
+    third = max(1, len(err) // 3)
+    first = err[:third].mean()
+    mean = lambda a: None if a is None else float(np.mean(a))  # noqa: E731
+    e2d = None if est_2d is None else np.linalg.norm(np.asarray(est_2d) - np.asarray(truth_2d), axis=-1).mean()
+    return {"mpjpe_mm": float(err.mean()), "pa_mpjpe_mm": float(pa_mpjpe(est_joints, truth_joints).mean()),
+            "joint_2d_px": mean(e2d), "joint_angle_deg": mean(angle_deg), "iou": mean(ious),
+            "failures": int(len(starts)),
+            "recover_frames": float((ends - starts)[ended].mean()) if ended.any() else None,
+            "unrecovered": int((~ended).sum()),
+            "drift": float(err[-third:].mean() / first) if first > 0 else None}

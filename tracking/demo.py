@@ -32,7 +32,7 @@ from silpose.data import another_body
 
 from .sources import Frame, _Range
 
-__all__ = ["DEMO_FPS", "DEMO_FRAMES", "DemoSource", "demo_camera"]
+__all__ = ["DEMO_FPS", "DEMO_FRAMES", "DemoSource", "demo_camera", "sensor"]
 
 #: Frame rate of the demo, frames per second.
 DEMO_FPS = 25.0
@@ -78,6 +78,14 @@ def _gait(model: BodyModel, rest: np.ndarray, t: float) -> np.ndarray:
         "neck_y": -5 * D * math.sin(phi),
     }
     return model.pose(rest, **angles)
+
+
+def sensor(image: np.ndarray, gain: float, rng: np.random.Generator) -> np.ndarray:
+    """What a camera makes of a rendered ``image``: the illumination ``gain``, a slight blur,
+    Gaussian noise, rounded to uint8 (shared with :mod:`silpose.tracking.mocap`)."""
+    blurred = cv2.GaussianBlur(image.astype(np.float32) * gain, (0, 0), _BLUR_SIGMA)
+    noisy = blurred + rng.normal(0.0, _NOISE_SIGMA, blurred.shape).astype(np.float32)
+    return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
 
 
 def _value_noise(rng: np.random.Generator, shape: tuple[int, int], cells: int) -> np.ndarray:
@@ -178,6 +186,4 @@ class DemoSource:
         t = index / self.fps
         image = draw_model(self.model, self.truth(index), self.camera, background=self.background)
         gain = 1 + _FLICKER * math.sin(2 * math.pi * 0.7 * t) * math.sin(2 * math.pi * 0.13 * t + 1)
-        blurred = cv2.GaussianBlur(image.astype(np.float32) * gain, (0, 0), _BLUR_SIGMA)
-        noisy = blurred + rng.normal(0.0, _NOISE_SIGMA, blurred.shape).astype(np.float32)
-        return Frame(index, t, np.clip(np.rint(noisy), 0, 255).astype(np.uint8))
+        return Frame(index, t, sensor(image, gain, rng))

@@ -202,7 +202,7 @@ class FolderSource:
 
 
 def open_source(path_or_none: str | os.PathLike | None, *, start: int = 0,
-                frames: int | None = None) -> Iterable[Frame]:
+                frames: int | None = None, views: int = 1) -> Iterable[Frame]:
     """Open a video file, a folder of images, or (``None``) the built-in demo.
 
     Parameters
@@ -213,6 +213,8 @@ def open_source(path_or_none: str | os.PathLike | None, *, start: int = 0,
         Index of the first frame to read.
     frames
         Read at most this many frames (``None``: to the end).
+    views
+        Cameras of a ``mocap:CLIP`` source (:class:`~silpose.tracking.mocap.MocapSource`).
 
     Returns
     -------
@@ -233,6 +235,10 @@ def open_source(path_or_none: str | os.PathLike | None, *, start: int = 0,
                 raise
             raise UserError("built-in demo not available") from None
         return DemoSource(start=start, frames=frames)
+    if isinstance(path_or_none, str) and path_or_none.startswith("mocap:"):
+        from .mocap import MocapSource
+
+        return MocapSource(path_or_none.removeprefix("mocap:"), views, start=start, frames=frames)
     path = Path(path_or_none)
     if not path.exists():
         raise UserError(f"no such file or folder: {path}")
