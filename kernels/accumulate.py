@@ -26,6 +26,7 @@ from . import runtime
 from .launch import lean
 from .arrays import F64, I32
 from .checks import real_array
+from .loops import serial
 
 __all__ = ["BLOCKS", "accumulate", "gauss_newton", "wrench_blocks"]
 
@@ -213,9 +214,10 @@ def gauss_newton(J, r, w=None):
 
 @lean
 @ti.kernel
-def _wrench_blocks(points: F64[2], C: F64[3], node: I32[1], brw: F64[2], start: I32[1], out: F64[2]):
+def _wrench_blocks(points: F64[2], C: F64[3], node: I32[1], brw: F64[2], start: I32[1], out: F64[2],
+                   serial: ti.template()):
     """Block g sums rows start[g] .. start[g+1]-1 serially, in order: out[g] = [Σ r s | Σ s sᵀ (6 × 6)]."""
-    ti.loop_config(serialize=runtime.SERIAL_SHORT_LOOPS)
+    ti.loop_config(serialize=serial)
     for g in range(out.shape[0]):
         acc = ti.Vector.zero(ti.f64, 6)
         Q = ti.Matrix.zero(ti.f64, 6, 6)
@@ -284,5 +286,5 @@ def wrench_blocks(points, C, nodes, b, r, block_start):
     out = np.zeros((start.size - 1, 42))
     if m:
         runtime.ensure()
-        _wrench_blocks(X, C, node, brw, start, out)
+        _wrench_blocks(X, C, node, brw, start, out, serial(m))
     return out[:, :6], out[:, 6:].reshape(-1, 6, 6)

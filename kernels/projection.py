@@ -23,6 +23,7 @@ from . import runtime
 from .launch import lean
 from .arrays import F64, I32
 from .checks import real_array
+from .loops import serial
 
 
 
@@ -64,35 +65,42 @@ def _project(X: F64[2], cam: F64[1], want_jacobian: ti.i32, xy: F64[2], depth: F
 
 @lean
 @ti.kernel
-def _project_articulated(local: F64[2], frame: F64[2], coef: F64[1], point_group: I32[1], column: I32[2],
-                         X: F64[2], xy: F64[2], depth: F64[1], C: F64[3], J: F64[3], jacobian: ti.template()):
-    """Point n of group g is ``frame[g]`` (3×4, row-major: R | o) applied to ``local[n]``.
-    ``column[g]``: how many Jacobian columns group g's twists fill, then those columns;
-    ``coef``: the camera (17 values, see :func:`_pinhole`), then per group g and slot j
-    the summed twist (ω, v0) of the column ``column[g, 1 + j]``. A point writes its
-    world position, image point and camera Jacobian, and (``jacobian``) visits only
-    its group's columns of J, writing each once; the rest of J stays zero."""
+def _project_articulated(local: F64[2], frame: F64[2], cam: F64[1], twist: F64[2], point_group: I32[1],
+                         column: I32[2], X: F64[2], xy: F64[2], depth: F64[1], C: F64[3], J: F64[3],
+                         jacobian: ti.template(), serial: ti.template()):
+    """Point m = b N + n is point n of hypothesis b (N = ``point_group.shape[0]``, B = ``twist.shape[0]``);
+    of group g it is ``frame[b G + g]`` (3×4, row-major: R | o) applied to ``local[n]`` (or to
+    ``local[m]`` when ``local`` holds every hypothesis's points). ``column[g]``: how many Jacobian
+    columns group g's twists fill, then those columns; ``cam``: the camera (17 values, see
+    :func:`_pinhole`); ``twist[b]``: per group g and slot j the summed twist (ω, v0) of the column
+    ``column[g, 1 + j]``. A point writes its world position, image point and camera Jacobian, and
+    (``jacobian``) visits only its group's columns of J, writing each once; the rest of J stays zero."""
     slots = column.shape[1] - 1
-    ti.loop_config(serialize=runtime.SERIAL_SHORT_LOOPS)
-    for n in range(local.shape[0]):
+    points, groups = point_group.shape[0], column.shape[0]
+    shared = local.shape[0] == points
+    ti.loop_config(serialize=serial)
+    for m in range(X.shape[0]):
+        b, n = m // points, m % points
         g = point_group[n]
+        f = b * groups + g
+        q = n if shared else m
         for i in ti.static(range(3)):
-            X[n, i] = (frame[g, 4 * i] * local[n, 0] + frame[g, 4 * i + 1] * local[n, 1]
-                       + frame[g, 4 * i + 2] * local[n, 2] + frame[g, 4 * i + 3])
-        Cn = _pinhole(X, n, coef, xy, depth)
+            X[m, i] = (frame[f, 4 * i] * local[q, 0] + frame[f, 4 * i + 1] * local[q, 1]
+                       + frame[f, 4 * i + 2] * local[q, 2] + frame[f, 4 * i + 3])
+        Cn = _pinhole(X, m, cam, xy, depth)
         for r, j in ti.static(ti.ndrange(2, 3)):
-            C[n, r, j] = Cn[r, j]
+            C[m, r, j] = Cn[r, j]
         if ti.static(jacobian):
-            px, py, pz = X[n, 0], X[n, 1], X[n, 2]
+            px, py, pz = X[m, 0], X[m, 1], X[m, 2]
             for j in range(column[g, 0]):
                 col = column[g, 1 + j]
-                b = 17 + 6 * (g * slots + j)
-                wx, wy, wz = coef[b], coef[b + 1], coef[b + 2]
-                vx = wy * pz - wz * py + coef[b + 3]
-                vy = wz * px - wx * pz + coef[b + 4]
-                vz = wx * py - wy * px + coef[b + 5]
+                s = 6 * (g * slots + j)
+                wx, wy, wz = twist[b, s], twist[b, s + 1], twist[b, s + 2]
+                vx = wy * pz - wz * py + twist[b, s + 3]
+                vy = wz * px - wx * pz + twist[b, s + 4]
+                vz = wx * py - wy * px + twist[b, s + 5]
                 for r in ti.static(range(2)):
-                    J[n, r, col] = Cn[r, 0] * vx + Cn[r, 1] * vy + Cn[r, 2] * vz
+                    J[m, r, col] = Cn[r, 0] * vx + Cn[r, 1] * vy + Cn[r, 2] * vz
 
 
 @dataclass(frozen=True)
@@ -106,13 +114,13 @@ class Articulation:
     n_columns: int           # K
 
     def slot_twists(self, twists) -> np.ndarray:
-        """(G·A, 6): per group and slot, the sum of its twists (ω, v0), from ``twists`` (6, T)."""
+        """(..., G·A, 6): per group and slot, the sum of its twists (ω, v0), from ``twists`` (..., 6, T)."""
         twists = np.asarray(twists, dtype=np.float64)
-        if twists.shape != (6, self.n_twists):
+        if twists.shape[-2:] != (6, self.n_twists):
             raise ValueError(f"twists must have shape (6, {self.n_twists}), got {twists.shape}")
-        motion = np.zeros((self.n_twists + 1, 6))                        # row T: the zero twist
-        motion[:-1] = twists.T
-        return motion.take(self.twist, 0).sum(1)
+        motion = np.zeros((*twists.shape[:-2], self.n_twists + 1, 6))    # row T: the zero twist
+        motion[..., :-1, :] = np.swapaxes(twists, -1, -2)
+        return motion.take(self.twist, -2).sum(-2)
 
     def twist_matrix(self, twists) -> np.ndarray:
         """(G, 6, K) T_g: the summed twist (ω, v0) that moves group g, per column (0 where none).
@@ -195,15 +203,18 @@ def project_articulated(local, rotation, origin, fx, fy, cx, cy, R, t, *, articu
 
     Parameters
     ----------
-    local : (N, 3) float
-        Each point in its group's frame (``articulation.point_group``).
-    rotation, origin : (G, 3, 3), (G, 3) float
+    local : (N, 3) or (B, N, 3) float
+        Each point in its group's frame (``articulation.point_group``); one set
+        for every hypothesis, or one per hypothesis.
+    rotation, origin : (G, 3, 3), (G, 3) float, or (B, G, 3, 3), (B, G, 3)
         The groups' frames: point n of group g is at ``rotation[g] @ local[n] + origin[g]``.
+        A leading axis B holds B hypotheses (poses), all placed and projected
+        in one launch; every output then has that axis too.
     fx, fy, cx, cy, R, t
         The camera (see :func:`pinhole_project`).
     articulation : Articulation
         Which twists move which points, into which column (:func:`articulation`).
-    twists : (6, T) float
+    twists : (6, T) or (B, 6, T) float
         (ω, v0) of each twist.
     jacobian : bool
         Also J (else ``None``, and no (N, 2, K) array is made).
@@ -211,21 +222,30 @@ def project_articulated(local, rotation, origin, fx, fy, cx, cy, R, t, *, articu
     Returns
     -------
     X (N, 3) world points, xy (N, 2), depth (N,), C (N, 2, 3) = ∂xy_n/∂X (0 at or
-    behind ``near``) and J (N, 2, K) with ``J[n, :, k] = ∂xy_n/∂θ_k``.
+    behind ``near``) and J (N, 2, K) with ``J[n, :, k] = ∂xy_n/∂θ_k``; each with a
+    leading axis B for batched frames.
     """
-    P = real_array(local, "local", ("N", 3), finite=False)
     art = articulation
-    if P.shape[0] != art.point_group.shape[0]:
-        raise ValueError(f"local must have the articulation's {art.point_group.shape[0]} rows, got {P.shape[0]}")
-    groups = art.column.shape[0]
-    rotation = real_array(rotation, "rotation", (groups, 3, 3), finite=False)
-    origin = real_array(origin, "origin", (groups, 3), finite=False)
-    frame = np.concatenate([rotation, origin[:, :, None]], axis=2).reshape(groups, 12)
-    coef = np.concatenate([_camera(fx, fy, cx, cy, R, t, near), art.slot_twists(twists).ravel()])
-    n, k = P.shape[0], art.n_columns
-    X, xy, depth, C = np.empty((n, 3)), np.empty((n, 2)), np.empty(n), np.empty((n, 2, 3))
-    J = np.zeros((n, 2, max(k, 1)) if jacobian else (1, 2, 1))
+    groups, n = art.column.shape[0], art.point_group.shape[0]
+    batched = np.ndim(rotation) == 4
+    rotation = np.asarray(rotation, dtype=np.float64)
+    b = rotation.shape[0] if batched else 1
+    lead = (b,) if batched else ()
+    P = np.asarray(local, dtype=np.float64)
+    if P.ndim not in ((2, 3) if batched else (2,)) or P.shape[-2] != n or P.ndim == 3 and P.shape[0] != b:
+        raise ValueError(f"local must have the articulation's {n} rows, got shape {P.shape}")
+    P = real_array(P.reshape(-1, 3), "local", (None, 3), finite=False)
+    rotation = real_array(rotation, "rotation", (*lead, groups, 3, 3), finite=False).reshape(b, groups, 3, 3)
+    origin = real_array(origin, "origin", (*lead, groups, 3), finite=False).reshape(b, groups, 3)
+    frame = np.concatenate([rotation, origin[..., None]], axis=3).reshape(b * groups, 12)
+    twist = np.ascontiguousarray(art.slot_twists(np.asarray(twists, np.float64).reshape(b, 6, -1)).reshape(b, -1))
+    k = art.n_columns
+    X, xy, depth, C = np.empty((b * n, 3)), np.empty((b * n, 2)), np.empty(b * n), np.empty((b * n, 2, 3))
+    J = np.zeros((b * n, 2, max(k, 1)) if jacobian else (1, 2, 1))
     if n:
         runtime.ensure()
-        _project_articulated(P, frame, coef, art.point_group, art.column, X, xy, depth, C, J, bool(jacobian))
-    return X, xy, depth, C, (J[:, :, :k] if jacobian else None)
+        _project_articulated(P, frame, _camera(fx, fy, cx, cy, R, t, near), twist, art.point_group,
+                             art.column, X, xy, depth, C, J, bool(jacobian), serial(b * n))
+    out = (X, xy, depth, C) + ((J[:, :, :k],) if jacobian else ())
+    out = tuple(a.reshape(*lead, n, *a.shape[1:]) for a in out)
+    return out if jacobian else out + (None,)

@@ -22,7 +22,7 @@ from .launch import lean
 from .arrays import F32, I32, I64
 from .checks import real_array, triangle_indices
 
-__all__ = ["Raster", "rasterize", "triangle_pixel_area", "signed_area"]
+__all__ = ["Raster", "RasterBatch", "rasterize", "triangle_pixel_area", "signed_area"]
 
 
 @dataclass(frozen=True)
@@ -86,6 +86,34 @@ class Raster:
         return out
 
 
+@dataclass(frozen=True)
+class RasterBatch:
+    """The buffers of B rasterisations (B hypotheses of one mesh), each on its own box.
+
+    Member b is the :class:`Raster` ``batch[b]``, whose ``box_depth`` and
+    ``box_id`` are views of ``depth`` and ``ids``: the boxes' pixels row by row,
+    box b from ``offsets[b]``, and one empty pixel at the end.
+    """
+
+    shape: tuple
+    boxes: np.ndarray     # int (B, 4): (y0, y1, x0, x1) of each member
+    offsets: np.ndarray   # int (B + 1,)
+    depth: np.ndarray     # float32 (offsets[-1] + 1,)
+    ids: np.ndarray       # int32 (offsets[-1] + 1,)
+
+    def __len__(self) -> int:
+        return len(self.boxes)
+
+    def __getitem__(self, b: int) -> Raster:
+        y0, y1, x0, x1 = (int(v) for v in self.boxes[b])
+        o, e = int(self.offsets[b]), int(self.offsets[b + 1])
+        return Raster(self.shape, (y0, y1, x0, x1), self.depth[o:e].reshape(y1 - y0, x1 - x0),
+                      self.ids[o:e].reshape(y1 - y0, x1 - x0))
+
+    def __iter__(self):
+        return (self[b] for b in range(len(self)))
+
+
 # --------------------------------------------------------------------------- kernels
 # A pixel's z-buffer entry is one 64-bit key: the float32 bits of its depth in the
 # high word (positive floats order like their bit patterns) and the triangle id in
@@ -116,10 +144,12 @@ def _edge(ax: ti.f32, ay: ti.f32, bx: ti.f32, by: ti.f32):
 @ti.func
 def _draw(x0: ti.f32, y0: ti.f32, w0: ti.f32, x1: ti.f32, y1: ti.f32, w1: ti.f32,
           x2: ti.f32, y2: ti.f32, w2: ti.f32, tid: ti.i32, keys: ti.template(),
-          height: ti.i32, width: ti.i32, cull: ti.f32):
+          base: ti.i32, by0: ti.i32, bx0: ti.i32, bh: ti.i32, bw: ti.i32, cull: ti.f32):
     """Scan one triangle (vertices in front of the near plane, ``w`` = 1/z) into ``keys``.
 
-    A triangle whose signed area has the sign of ``cull`` (±1; 0 culls nothing) is skipped."""
+    The pixels it may touch are those of the box at rows ``by0 .. by0 + bh − 1`` and
+    columns ``bx0 .. bx0 + bw − 1``, stored row by row from ``keys[base]``. A triangle
+    whose signed area has the sign of ``cull`` (±1; 0 culls nothing) is skipped."""
     o0x, o0y, d0x, d0y, s0, t0 = _edge(x1, y1, x2, y2)   # opposite vertex 0
     o1x, o1y, d1x, d1y, s1, t1 = _edge(x2, y2, x0, y0)   # opposite vertex 1
     o2x, o2y, d2x, d2y, s2, t2 = _edge(x0, y0, x1, y1)   # opposite vertex 2
@@ -131,12 +161,12 @@ def _draw(x0: ti.f32, y0: ti.f32, w0: ti.f32, x1: ti.f32, y1: ti.f32, w1: ti.f32
             t0, t1, t2 = not t0, not t1, not t2
         s0, s1, s2 = s0 * flip, s1 * flip, s2 * flip
         inv_area = 1.0 / (twice_area * flip)
-        fw = ti.cast(width, ti.f32)
-        fh = ti.cast(height, ti.f32)
-        xa = ti.cast(ti.min(ti.max(ti.ceil(ti.min(x0, x1, x2)), 0.0), fw), ti.i32)
-        xb = ti.cast(ti.min(ti.max(ti.floor(ti.max(x0, x1, x2)), -1.0), fw - 1.0), ti.i32)
-        ya = ti.cast(ti.min(ti.max(ti.ceil(ti.min(y0, y1, y2)), 0.0), fh), ti.i32)
-        yb = ti.cast(ti.min(ti.max(ti.floor(ti.max(y0, y1, y2)), -1.0), fh - 1.0), ti.i32)
+        left, right = ti.cast(bx0, ti.f32), ti.cast(bx0 + bw, ti.f32)
+        top, bottom = ti.cast(by0, ti.f32), ti.cast(by0 + bh, ti.f32)
+        xa = ti.cast(ti.min(ti.max(ti.ceil(ti.min(x0, x1, x2)), left), right), ti.i32)
+        xb = ti.cast(ti.min(ti.max(ti.floor(ti.max(x0, x1, x2)), left - 1.0), right - 1.0), ti.i32)
+        ya = ti.cast(ti.min(ti.max(ti.ceil(ti.min(y0, y1, y2)), top), bottom), ti.i32)
+        yb = ti.cast(ti.min(ti.max(ti.floor(ti.max(y0, y1, y2)), top - 1.0), bottom - 1.0), ti.i32)
         for py in range(ya, yb + 1):
             fy = ti.cast(py, ti.f32)
             for px in range(xa, xb + 1):
@@ -149,8 +179,9 @@ def _draw(x0: ti.f32, y0: ti.f32, w0: ti.f32, x1: ti.f32, y1: ti.f32, w1: ti.f32
                     inv_z = (e0 * w0 + e1 * w1 + e2 * w2) * inv_area
                     z = 1.0 / inv_z
                     key = (ti.cast(ti.bit_cast(z, ti.i32), ti.i64) << 32) | ti.cast(tid, ti.i64)
-                    if key < keys[py, px]:
-                        ti.atomic_min(keys[py, px], key)
+                    k = base + (py - by0) * bw + (px - bx0)
+                    if key < keys[k]:
+                        ti.atomic_min(keys[k], key)
 
 
 @ti.func
@@ -164,17 +195,21 @@ def _cut(xa: ti.f32, ya: ti.f32, za: ti.f32, xb: ti.f32, yb: ti.f32, zb: ti.f32,
 
 @lean
 @ti.kernel
-def _raster(xy: F32[2], z: F32[1],
-            tri: I32[2], near: ti.f32, cull: ti.f32,
-            keys: I64[2]):
-    height, width = keys.shape[0], keys.shape[1]
-    for t in range(tri.shape[0]):
-        i0, i1, i2 = tri[t, 0], tri[t, 1], tri[t, 2]
+def _raster(xy: F32[2], z: F32[1], tri: I32[2], box: I32[2], near: ti.f32, cull: ti.f32, keys: I64[1]):
+    """Triangle t of hypothesis b (thread b T + t) joins the vertices ``b N + tri[t]`` into the
+    keys of the hypothesis's box, ``box[b]`` = (first key, y0, x0, rows, columns)."""
+    triangles = tri.shape[0]
+    points = xy.shape[0] // box.shape[0]
+    for m in range(box.shape[0] * triangles):
+        b, t = m // triangles, m % triangles
+        o = b * points
+        i0, i1, i2 = tri[t, 0] + o, tri[t, 1] + o, tri[t, 2] + o
+        base, by0, bx0, bh, bw = box[b, 0], box[b, 1], box[b, 2], box[b, 3], box[b, 4]
         behind = ti.cast(z[i0] < near, ti.i32) + ti.cast(z[i1] < near, ti.i32) \
             + ti.cast(z[i2] < near, ti.i32)
         if behind == 0:
             _draw(xy[i0, 0], xy[i0, 1], 1.0 / z[i0], xy[i1, 0], xy[i1, 1], 1.0 / z[i1],
-                  xy[i2, 0], xy[i2, 1], 1.0 / z[i2], t, keys, height, width, cull)
+                  xy[i2, 0], xy[i2, 1], 1.0 / z[i2], t, keys, base, by0, bx0, bh, bw, cull)
         elif behind < 3:
             # rotate (i0, i1, i2) -> (a, b, c), keeping the winding, so that a is
             # the odd one out: the only vertex behind (behind == 1) or in front (2)
@@ -190,29 +225,30 @@ def _raster(xy: F32[2], z: F32[1],
             wn = 1.0 / near
             if behind == 2:     # a in front: one triangle (a, ab, ac)
                 _draw(xy[a, 0], xy[a, 1], 1.0 / z[a], abx, aby, wn, acx, acy, wn,
-                      t, keys, height, width, 0.0)
+                      t, keys, base, by0, bx0, bh, bw, 0.0)
             else:               # a behind: the quad (ab, b, c, ac) as two triangles
                 _draw(abx, aby, wn, xy[b, 0], xy[b, 1], 1.0 / z[b], xy[c, 0], xy[c, 1],
-                      1.0 / z[c], t, keys, height, width, 0.0)
+                      1.0 / z[c], t, keys, base, by0, bx0, bh, bw, 0.0)
                 _draw(abx, aby, wn, xy[c, 0], xy[c, 1], 1.0 / z[c], acx, acy, wn,
-                      t, keys, height, width, 0.0)
+                      t, keys, base, by0, bx0, bh, bw, 0.0)
 
 
 _EMPTY = np.int64((0x7F800000 << 32) | 0xFFFFFFFF)
 _keys: dict = {}
 
 
-def _key_buffer(shape: tuple):
-    """The (H, W) int64 key buffer for ``shape``, allocated and cleared once, reused after.
+def _key_buffer(size: int):
+    """``size`` int64 keys, all empty: the start of one buffer allocated when a larger one is
+    first needed and reused after (the decoding clears what the kernel wrote).
 
     A numpy array (host memory): the decoding is numpy's, see :func:`rasterize`."""
-    if shape not in _keys:
-        _keys[shape] = np.full(shape, _EMPTY, np.int64)
-    return _keys[shape]
+    if _keys.get("buffer", np.empty(0)).size < size:
+        _keys["buffer"] = np.full(size, _EMPTY, np.int64)
+    return _keys["buffer"][:size]
 
 
 def _decode(keys: np.ndarray, out_depth: np.ndarray, out_id: np.ndarray) -> None:
-    """Split keys (views of one box) into depth bits and id, then clear them.
+    """Split keys into depth bits and id, then clear them.
 
     On a little-endian machine an int64 key is the int32 pair (id, depth bits),
     so decoding is two strided copies rather than a kernel launch (measured:
@@ -230,17 +266,18 @@ def _decode(keys: np.ndarray, out_depth: np.ndarray, out_id: np.ndarray) -> None
 # --------------------------------------------------------------------------- API
 
 
-def rasterize(xy, depth, triangles, shape, *, near: float = 1e-3, cull: int = 0) -> Raster:
+def rasterize(xy, depth, triangles, shape, *, near: float = 1e-3, cull: int = 0) -> Raster | RasterBatch:
     """Rasterise triangles into a z-buffer and a triangle-id buffer.
 
     Parameters
     ----------
-    xy : float (N, 2)
+    xy : float (N, 2) or (B, N, 2)
         Projected vertices in pixels: ``x`` = column, ``y`` = row, pixel centres at
         integer coordinates. For a vertex behind the near plane this must still be
         its pinhole projection ``(K X)[:2] / z`` (finite, i.e. ``z != 0``): near-plane
-        clipping multiplies it back by ``z``.
-    depth : float (N,)
+        clipping multiplies it back by ``z``. A leading axis B holds B placements
+        of one mesh (hypotheses), rasterised in one launch into B buffers.
+    depth : float (N,) or (B, N)
         Camera-frame ``z`` of each vertex (positive in front of the camera).
     triangles : int (T, 3)
         Vertex indices. Both windings are drawn unless ``cull`` says otherwise.
@@ -258,9 +295,10 @@ def rasterize(xy, depth, triangles, shape, *, near: float = 1e-3, cull: int = 0)
 
     Returns
     -------
-    Raster
+    Raster or RasterBatch
         ``depth`` (float32, ``+inf`` where empty) and ``triangle_id`` (int32, ``-1``
-        where empty), held on the vertices' box (``box_depth``, ``box_id``).
+        where empty), held on the vertices' box (``box_depth``, ``box_id``); for
+        batched input a :class:`RasterBatch`, one such member per placement.
 
     Raises
     ------
@@ -291,11 +329,28 @@ def rasterize(xy, depth, triangles, shape, *, near: float = 1e-3, cull: int = 0)
     camera), giving one or two triangles in front; a triangle wholly behind it is
     dropped. Nothing is ever smeared across the image.
 
-    The key buffer is allocated once per ``shape`` and reused: the decoding pass,
-    run over the bounding box of the vertices only, clears it again. Calls
-    are therefore not thread-safe. The result keeps that box only (a whole
-    640 x 480 pair of buffers costs more to fill than the kernel takes to
-    draw a body), and forms whole-image buffers when asked.
+    The keys are held on the bounding box of the vertices only, each
+    member's box after the previous one's in one buffer that is allocated
+    once and reused: the decoding pass clears it again. Calls are therefore
+    not thread-safe. The result keeps that box only (a whole 640 x 480 pair
+    of buffers costs more to fill than the kernel takes to draw a body), and
+    forms whole-image buffers when asked. One thread per (member, triangle).
+
+    Examples
+    --------
+    A unit square of two triangles at pixel (1, 1), then two placements of it at once:
+
+    >>> import numpy as np
+    >>> xy = np.array([[1, 1], [2, 1], [2, 2], [1, 2]], float)
+    >>> tri = np.array([[0, 1, 2], [0, 2, 3]])
+    >>> r = rasterize(xy, np.ones(4), tri, (3, 4))
+    >>> r.mask.astype(int)
+    array([[0, 0, 0, 0],
+           [0, 1, 0, 0],
+           [0, 0, 0, 0]])
+    >>> batch = rasterize(np.stack([xy, xy + (2, 0)]), np.ones((2, 4)), tri, (3, 4))
+    >>> [member.covered for member in batch], batch[1].box
+    ([1, 1], (1, 3, 3, 4))
     """
     if not near > 0 or not np.isfinite(near):
         raise ValueError(f"near must be a positive finite number, got {near}")
@@ -304,30 +359,39 @@ def rasterize(xy, depth, triangles, shape, *, near: float = 1e-3, cull: int = 0)
     height, width = (int(s) for s in shape)
     if height <= 0 or width <= 0:
         raise ValueError(f"shape must be a positive (H, W), got {tuple(shape)}")
-    xy = real_array(xy, "xy", (None, 2))
-    depth = real_array(depth, "depth", (len(xy),))
-    triangles = triangle_indices(triangles, len(xy))
-    runtime.ensure()
-    keys = _key_buffer((height, width))
-    box = (0, 0, 0, 0)
-    if len(triangles):
-        _raster(xy.astype(np.float32), depth.astype(np.float32), triangles, float(near), float(cull), keys)
-        # only the box around the vertices can hold keys, unless near-plane
-        # clipping may have made new vertices: then decode everything
-        if depth.min() >= near:
-            x0, x1 = np.floor(xy[:, 0].min()), np.ceil(xy[:, 0].max()) + 1
-            y0, y1 = np.floor(xy[:, 1].min()), np.ceil(xy[:, 1].max()) + 1
-        else:
-            x0, y0, x1, y1 = 0, 0, width, height
-        y0, y1 = int(np.clip(y0, 0, height)), int(np.clip(y1, 0, height))
-        x0, x1 = int(np.clip(x0, 0, width)), int(np.clip(x1, 0, width))
-        if y1 > y0 and x1 > x0:
-            box = (y0, y1, x0, x1)
-    y0, y1, x0, x1 = box
-    out_depth = np.empty((y1 - y0, x1 - x0), np.float32)
-    out_id = np.empty((y1 - y0, x1 - x0), np.int32)
-    _decode(keys[y0:y1, x0:x1], out_depth, out_id)
-    return Raster((height, width), box, out_depth, out_id)
+    batched = np.ndim(xy) == 3
+    xy = real_array(xy, "xy", (None, None, 2) if batched else (None, 2))
+    depth = real_array(depth, "depth", xy.shape[:-1])
+    if not batched:
+        xy, depth = xy[None], depth[None]
+    triangles = triangle_indices(triangles, xy.shape[1])
+    boxes = _boxes(xy, depth, near, height, width) if len(triangles) else np.zeros((len(xy), 4), np.int64)
+    sizes = (boxes[:, 1] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 2])
+    offsets = np.concatenate([[0], np.cumsum(sizes)])
+    keys = _key_buffer(int(offsets[-1]) + 1)
+    if len(triangles) and offsets[-1]:
+        runtime.ensure()
+        table = np.stack([offsets[:-1], boxes[:, 0], boxes[:, 2], boxes[:, 1] - boxes[:, 0],
+                          boxes[:, 3] - boxes[:, 2]], 1).astype(np.int32)
+        _raster(xy.reshape(-1, 2).astype(np.float32), depth.ravel().astype(np.float32), triangles, table,
+                float(near), float(cull), keys)
+    out_depth, out_id = np.empty(keys.size, np.float32), np.empty(keys.size, np.int32)
+    _decode(keys, out_depth, out_id)
+    out = RasterBatch((height, width), boxes, offsets, out_depth, out_id)
+    return out if batched else out[0]
+
+
+def _boxes(xy, depth, near, height, width) -> np.ndarray:
+    """(B, 4) (y0, y1, x0, x1): the box around each member's vertices, clipped to the image,
+    or the whole image where near-plane clipping may have made new vertices; (0, 0, 0, 0) if empty."""
+    lo, hi = np.floor(xy.min(1)), np.ceil(xy.max(1)) + 1
+    clipped = depth.min(1) < near
+    lo[clipped], hi[clipped] = 0, (width, height)
+    x0, y0 = np.clip(lo[:, 0], 0, width), np.clip(lo[:, 1], 0, height)
+    x1, y1 = np.clip(hi[:, 0], 0, width), np.clip(hi[:, 1], 0, height)
+    box = np.stack([y0, y1, x0, x1], 1).astype(np.int64)
+    box[(y1 <= y0) | (x1 <= x0)] = 0
+    return box
 
 
 def triangle_pixel_area(raster: Raster, n_triangles: int) -> np.ndarray:

@@ -13,6 +13,7 @@ from . import runtime
 from .launch import lean
 from .arrays import F32, F64
 from .checks import real_array
+from .loops import serial
 
 __all__ = ["sample_field"]
 
@@ -32,9 +33,9 @@ def _keys(t: ti.f64):
 @ti.kernel
 def _sample(field: F32[2], pts: F64[2], hessian: ti.template(),
             val: F64[1], grad: F64[2],
-            hess: F64[3]):
+            hess: F64[3], serial: ti.template()):
     height, width = field.shape[0], field.shape[1]
-    ti.loop_config(serialize=runtime.SERIAL_SHORT_LOOPS)
+    ti.loop_config(serialize=serial)
     for n in range(pts.shape[0]):
         px, py = pts[n, 0], pts[n, 1]
         cx = ti.min(ti.max(px, 0.0), ti.cast(width - 1, ti.f64))
@@ -140,5 +141,5 @@ def sample_field(field, points, *, hessian: bool = True):
     value, grad, hess = np.empty(n), np.empty((n, 2)), np.empty((n, 2, 2) if hessian else (1, 2, 2))
     if n:
         runtime.ensure()
-        _sample(field, points, bool(hessian), value, grad, hess)
+        _sample(field, points, bool(hessian), value, grad, hess, serial(n))
     return value, grad, (hess if hessian else None)
