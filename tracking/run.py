@@ -22,6 +22,7 @@ from silpose.engine.metrics import pose_errors
 from silpose.engine.silhouette import SilhouetteExtractor
 from silpose.errors import UserError
 
+from .annotate import annotations, calibration, status_text
 from .log import Ellipsoid, FrameRecord, Joint, RunLog
 from .sources import Frame
 from .tracker import Step, Tracker, TrackerConfig
@@ -314,6 +315,13 @@ def record_frame(run: Run, frame: Frame, step: Step, *, images: bool) -> tuple[F
         if step.result is not None:
             errors = rec.ground_truth["errors"] = pose_errors(run.model, step.params, run.camera,
                                                               x_true, j_true)
+    rec.calibration = calibration(run.camera)
+    if images:
+        res = step.result
+        text = status_text(frame.index, step.status, None if res is None else res.iou,
+                           None if res is None else res.energy)
+        rec.annotations = annotations(run.model, step.params, run.camera, silhouette=step.silhouette,
+                                      text=text)
     step.timings_ms["log"] = 1e3 * (time.perf_counter() - clock)
     rec.fit = _fit_dict(step, frame.time_s, run.model, view_names(run.source))
     return rec, errors
