@@ -14,9 +14,12 @@ import numpy as np
 
 from .schema import CAMERA_FRAME, Annotations, Calibration, Ellipsoid, Joint, protobuf_classes
 
-__all__ = ["annotations_message", "calibration_message", "image_message", "quaternion", "scene_message",
+__all__ = ["FLOOR_FRAME", "annotations_message", "calibration_message", "image_message", "quaternion", "scene_message",
            "transforms_message"]
 
+#: A frame with z up and the floor (world y = 0) at z = 0: world's parent, for 3D views.
+FLOOR_FRAME = "floor"
+_Y_UP_TO_Z_UP = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])  # +90° about x
 #: RGBA of the annotations: model joints, bones, outline, observed outline, status text and its box.
 ANNOTATION_COLOURS = {"joints": (1.0, 0.0, 0.0, 1.0), "bones": (1.0, 0.5, 0.0, 1.0),
                       "contours": (1.0, 1.0, 0.0, 1.0), "observed": (1.0, 0.0, 1.0, 1.0),
@@ -131,7 +134,8 @@ def scene_message(t: int, parts: Sequence[Ellipsoid]) -> bytes:
 
 def transforms_message(t: int, joints: Sequence[Joint], cameras: Sequence[Calibration] = ()) -> bytes:
     """A ``foxglove.FrameTransforms``: each joint relative to its parent (the root's to
-    ``world``), and each camera's frame (its ``frame_id``) relative to ``world``."""
+    ``world``); with cameras, each camera's frame (its ``frame_id``) relative to ``world``
+    and ``world`` relative to :data:`FLOOR_FRAME`."""
     world = {j.name: np.asarray(j.pose, dtype=np.float64) for j in joints}
     msg = _classes()["foxglove.FrameTransforms"]()
 
@@ -149,6 +153,8 @@ def transforms_message(t: int, joints: Sequence[Joint], cameras: Sequence[Calibr
         pose = np.eye(4)
         pose[:3, :3], pose[:3, 3] = cal.R.T, -cal.R.T @ cal.t
         add("world", cal.frame_id, pose)
+    if cameras:  # the same world z up, as Foxglove's 3D panel orbits and lays its grid
+        add(FLOOR_FRAME, "world", _Y_UP_TO_Z_UP)
     return msg.SerializeToString()
 
 

@@ -7,7 +7,8 @@ frame, so a frame is present in a file exactly when its ``/fit`` message is.
 Images use frame_id ``camera``, the scene ``world``; ``/camera/calibration``
 (a :class:`Calibration` per frame, stamped like the images, as Foxglove pairs
 them) and the ``camera`` frame in ``/model/transforms`` place that camera in
-``world``, and ``/camera/annotations`` (:class:`Annotations`) draws on its images.
+``world`` (whose parent ``floor`` is the same world with z up, for Foxglove's 3D
+panel), and ``/camera/annotations`` (:class:`Annotations`) draws on its images.
 """
 
 from __future__ import annotations
