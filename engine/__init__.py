@@ -3,7 +3,7 @@
 from .body import BodyModel
 from .calibration import load_calibration, save_calibration
 from .camera import Camera
-from .fit import FitResult, fit_frame
+from .fit import FitResult, fit_batch, fit_frame
 from .metrics import iou, pose_errors
 from .likelihood import TERMS
 from .optimizer import Evaluation, OptimizeResult, minimize
@@ -12,7 +12,7 @@ from .render import draw_model, draw_overlay, render_silhouette
 from .silhouette import SilhouetteExtractor, Subject, extract_silhouette, select_subject
 from .smoothing import skeleton_smoothing, smooth_silhouette
 
-__all__ = ["BodyModel", "Camera", "FitResult", "fit_frame", "iou", "pose_errors", "TERMS", "Evaluation",
+__all__ = ["BodyModel", "Camera", "FitResult", "fit_batch", "fit_frame", "iou", "pose_errors", "TERMS", "Evaluation",
            "OptimizeResult", "minimize", "ModelProjection", "project_model", "draw_model",
            "draw_overlay", "render_silhouette", "SilhouetteExtractor", "Subject",
            "extract_silhouette", "select_subject", "skeleton_smoothing", "smooth_silhouette",

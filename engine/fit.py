@@ -19,7 +19,7 @@ from . import likelihood as lk
 from .body import BodyModel
 from .camera import Camera
 from .metrics import iou
-from .optimizer import Evaluation, minimize
+from .optimizer import Evaluation, minimize_batch
 from .prior import SIGMA_REFERENCE, non_penetration, reference_pull, rest_prior
 
 
@@ -109,10 +109,81 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
         ``status`` says why it stopped, or what was wrong with the frame (an
         empty silhouette gives ``converged=False`` and the start unchanged).
     """
+    forward = None if callback is None else (lambda member, x, record: callback(x, record))
+    return fit_batch(model, camera, silhouette, [init], terms, sigma=sigma, columns=columns,
+                     max_iterations=max_iterations, penetration=penetration, reference=reference,
+                     reference_sigma=reference_sigma, rest=rest, area_second_order=area_second_order,
+                     scaling=scaling, lam0=lam0, ftol=ftol, xtol=xtol, gtol=gtol, ptol=ptol,
+                     callback=forward)[0]
+
+
+def fit_batch(model: BodyModel, camera, silhouette, inits, terms=("area", "attraction"), *,
+              sigma: dict | None = None, columns=None, max_iterations: int = 30,
+              penetration: bool = True, reference=None, reference_sigma=SIGMA_REFERENCE,
+              rest: bool = False, area_second_order: bool = False,
+              scaling: str = "diag", lam0: float = 1e-3, ftol: float = 1e-4, xtol: float = 1e-5,
+              gtol: float = 1e-6, ptol: float = PTOL, callback=None) -> list[FitResult]:
+    """:func:`fit_frame` from B starts ``inits`` (B, P) at once: B fits stepped together.
+
+    Every step evaluates the trial poses of all running fits in one batch (one
+    kernel launch per stage and view: placement and projection, B z-buffers,
+    visibility, field sampling, the per-part sums) and solves their damped
+    systems together. Each fit keeps its own λ, bounds and stopping
+    (:func:`optimizer.minimize_batch`); one that stops leaves the batch. Each
+    result is what :func:`fit_frame` gives from that start. The parameters
+    are :func:`fit_frame`'s; ``callback(member, x, record)`` stops a member by
+    returning True. ``timings`` are the batch's, shared by its results.
+
+    Examples
+    --------
+    >>> from silpose.engine import BodyModel, Camera, fit_batch, render_silhouette
+    >>> model = BodyModel.default(rings=6, segments=8)
+    >>> camera = Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=64, height=48)
+    >>> truth = model.pose(l_elbow=0.6)
+    >>> starts = [model.pose(l_elbow=0.3), model.pose(l_elbow=0.9)]
+    >>> results = fit_batch(model, camera, render_silhouette(model, truth, camera), starts, max_iterations=3)
+    >>> len(results), all(r.iterations <= 3 for r in results)
+    (2, True)
+    """
     t_start = time.perf_counter()
     terms = lk.check_terms(terms)
     cams, sils = _views(camera, silhouette)
     observations = [_observation(c, s) for c, s in zip(cams, sils)]
+    starts = [_start(model, x) for x in (inits if len(inits) else [])]
+    cols = np.flatnonzero(model.estimated) if columns is None else np.asarray(columns, dtype=int)
+    if any(o.area == 0 for o in observations):
+        return [FitResult(x0, float("nan"), {}, 0, False, "empty silhouette: nothing to fit") for x0 in starts]
+    sig = {**lk.SIGMA, **(sigma or {})}
+    t_fields = time.perf_counter()
+    if "attraction" in terms:
+        for o in observations:
+            o.distance  # noqa: B018  (built once per frame, reused by every evaluation)
+    t_fields = time.perf_counter() - t_fields
+    options = {name: (sig[name], {"second_order": area_second_order} if name == "area" else {}) for name in terms}
+    priors = {"penetration": penetration, "reference": reference, "reference_sigma": reference_sigma, "rest": rest}
+    energy = _Energy(model, observations, options, cols, starts, priors)
+    lo, hi = model.limits
+    t_opt = time.perf_counter()
+    runs = minimize_batch(energy, [x0[cols] for x0 in starts], lo[cols], hi[cols], max_iterations=max_iterations,
+                          lam0=lam0, scaling=scaling, ftol=ftol, xtol=xtol, gtol=gtol, ptol=ptol,
+                          names=[model.param_names[c] for c in cols], callback=callback)
+    t_opt = time.perf_counter() - t_opt
+    timings = {"fields_ms": 1e3 * t_fields, "optimize_ms": 1e3 * t_opt,
+               "evaluations": sum(len(r.history) + 1 for r in runs),
+               "total_ms": 1e3 * (time.perf_counter() - t_start)}
+    results = []
+    for m, res in enumerate(runs):
+        masks = [raster.mask for raster in res.evaluation.detail]   # rendered at res.x by its evaluation
+        score = float(np.mean([iou(mask, o.silhouette) for mask, o in zip(masks, observations)]))
+        results.append(FitResult(energy.full(res.x, m), res.energy, dict(res.evaluation.terms), res.iterations,
+                                 res.converged, res.status, res.lam, score, res.history,
+                                 {**timings, "evaluations": len(res.history) + 1} if len(runs) == 1 else timings,
+                                 masks))
+    return results
+
+
+def _start(model: BodyModel, init) -> np.ndarray:
+    """``init`` checked and clipped into the joint limits (with a warning naming what was outside)."""
     x0 = np.asarray(init, dtype=np.float64)
     if x0.shape != (len(model.param_names),):
         raise ValueError(f"init must have shape ({len(model.param_names)},), got {x0.shape}")
@@ -122,60 +193,49 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
     outside = np.flatnonzero((x0 < lo) | (x0 > hi))
     if outside.size:
         warnings.warn("init outside the joint limits, clipped: "
-                      + ", ".join(model.param_names[i] for i in outside[:6]), stacklevel=2)
-        x0 = np.clip(x0, lo, hi)
-    cols = np.flatnonzero(model.estimated) if columns is None else np.asarray(columns, dtype=int)
-    if any(o.area == 0 for o in observations):
-        return FitResult(x0, float("nan"), {}, 0, False, "empty silhouette: nothing to fit")
-    sig = {**lk.SIGMA, **(sigma or {})}
-    t_fields = time.perf_counter()
-    if "attraction" in terms:
-        for o in observations:
-            o.distance  # noqa: B018  (built once per frame, reused by every evaluation)
-    t_fields = time.perf_counter() - t_fields
+                      + ", ".join(model.param_names[i] for i in outside[:6]), stacklevel=4)
+    return np.clip(x0, lo, hi)
 
-    options = {name: (sig[name], {"second_order": area_second_order} if name == "area" else {}) for name in terms}
 
-    def full(xe):
-        x = x0.copy()
-        x[cols] = xe
+class _Energy:
+    """f(x) of :func:`fit_batch` at the trial points of some of its members, evaluated as one batch."""
+
+    def __init__(self, model: BodyModel, observations, options: dict, cols, starts, priors: dict):
+        self.model, self.observations, self.options, self.cols = model, observations, options, cols
+        self.starts, self.priors = starts, priors
+
+    def full(self, xe, member: int) -> np.ndarray:
+        x = self.starts[member].copy()
+        x[self.cols] = xe
         return x
 
-    def evaluate(xe) -> Evaluation:
-        x = full(xe)
-        k = cols.size
-        energy, g, H, parts = 0.0, np.zeros(k), np.zeros((k, k)), {}
-        contributions, points, rasters = [], [], []
-        kin = model.kinematics(x)
-        for obs in observations:
-            view = lk.view_model(model, x, obs.camera, cols, kin)
-            contributions += lk.evaluate(view, obs, options).items()
-            points.append(np.where(view.projection.in_front[:, None], view.projection.xy, 0.0))
-            rasters.append(view.raster)
-        if penetration:
-            contributions.append(("penetration", non_penetration(model, x, kin, cols)))
-        if reference is not None:
-            contributions.append(("reference", reference_pull(x, reference, cols, reference_sigma)))
-        if rest:
-            contributions.append(("rest", rest_prior(model, x, cols)))
-        for name, term in contributions:
-            energy += term.energy
-            g += term.gradient
-            H += term.hessian
-            parts[name] = parts.get(name, 0.0) + term.energy
-        return Evaluation(energy, g, H, parts, np.concatenate(points), rasters)
-
-    t_opt = time.perf_counter()
-    res = minimize(evaluate, x0[cols], lo[cols], hi[cols], max_iterations=max_iterations,
-                   lam0=lam0, scaling=scaling, ftol=ftol, xtol=xtol, gtol=gtol, ptol=ptol,
-                   names=[model.param_names[c] for c in cols],
-                   callback=callback)
-    t_opt = time.perf_counter() - t_opt
-    x = full(res.x)
-    masks = [raster.mask for raster in res.evaluation.detail]   # rendered at res.x by its evaluation
-    score = float(np.mean([iou(mask, o.silhouette) for mask, o in zip(masks, observations)]))
-    timings = {"fields_ms": 1e3 * t_fields, "optimize_ms": 1e3 * t_opt,
-               "evaluations": len(res.history) + 1,
-               "total_ms": 1e3 * (time.perf_counter() - t_start)}
-    return FitResult(x, res.energy, dict(res.evaluation.terms), res.iterations, res.converged,
-                     res.status, res.lam, score, res.history, timings, masks)
+    def __call__(self, xes, members) -> list[Evaluation]:
+        model, cols, priors = self.model, self.cols, self.priors
+        xs = [self.full(xe, m) for xe, m in zip(xes, members)]
+        kins = [model.kinematics(x) for x in xs]
+        contributions = [[] for _ in xs]
+        points, rasters = [[] for _ in xs], [[] for _ in xs]
+        for obs in self.observations:
+            views = lk.view_models(model, xs, obs.camera, cols, kins)
+            for b, (view, terms) in enumerate(zip(views, lk.evaluate_batch(views, obs, self.options))):
+                contributions[b] += terms.items()
+                points[b].append(np.where(view.projection.in_front[:, None], view.projection.xy, 0.0))
+                rasters[b].append(view.raster)
+        out = []
+        for b, (x, kin) in enumerate(zip(xs, kins)):
+            if priors["penetration"]:
+                contributions[b].append(("penetration", non_penetration(model, x, kin, cols)))
+            if priors["reference"] is not None:
+                contributions[b].append(("reference", reference_pull(x, priors["reference"], cols,
+                                                                     priors["reference_sigma"])))
+            if priors["rest"]:
+                contributions[b].append(("rest", rest_prior(model, x, cols)))
+            k = cols.size
+            energy, g, H, parts = 0.0, np.zeros(k), np.zeros((k, k)), {}
+            for name, term in contributions[b]:
+                energy += term.energy
+                g += term.gradient
+                H += term.hessian
+                parts[name] = parts.get(name, 0.0) + term.energy
+            out.append(Evaluation(energy, g, H, parts, np.concatenate(points[b]), rasters[b]))
+        return out

@@ -61,12 +61,17 @@ class NodeJacobian:
         formed when first needed).
     extra : (N, 2, K) or None: the columns no twist describes (zero elsewhere).
     dense : callable returning the explicit (N, 2, K) Jacobian.
+    batch : (points (B·N, 3), camera (B·N, 2, 3), offset), optional: the batch-wide
+        arrays of which ``points`` and ``camera`` are the rows ``offset .. offset + N − 1``
+        (:func:`~silpose.engine.projection.project_models`), so that
+        :func:`normal_equations` sums the rows of all members in one launch.
     """
 
     def __init__(self, points, camera, part, twist: Callable[[], np.ndarray], *, extra=None,
-                 dense: Callable[[], np.ndarray]):
+                 dense: Callable[[], np.ndarray], batch=None):
         self.points, self.camera, self.part, self.extra = points, camera, part, extra
         self._twist, self._dense = twist, dense
+        self.batch = (points, camera, 0) if batch is None else batch
 
     @cached_property
     def twist(self) -> np.ndarray:
@@ -100,21 +105,51 @@ class NodeJacobian:
         """Per row set ``(nodes, b, r)``: g = Σ_m r_m A_m and H = Σ_m A_mᵀ A_m, A_m = b_mᵀ J_i(m).
 
         ``nodes`` (M,) may repeat (two rows of one node) and come in any order;
-        ``b`` (M, 2), ``r`` (M,). All sets share one kernel launch: their rows
-        are sorted by (set, part) into the blocks of :func:`~silpose.kernels.wrench_blocks`.
+        ``b`` (M, 2), ``r`` (M,). All sets share one kernel launch (:func:`normal_equations`).
         """
+        return normal_equations([(self, row_sets)])[0]
+
+
+def normal_equations(requests) -> list[list[tuple[np.ndarray, np.ndarray]]]:
+    """:meth:`NodeJacobian.normal_equations` of several Jacobians, ``[(jacobian, row_sets), ...]``.
+
+    The rows of every set of every Jacobian that shares one batch (the members
+    of :func:`~silpose.engine.projection.project_models`) go through one kernel
+    launch: sorted by (set, part) into the blocks of :func:`~silpose.kernels.wrench_blocks`,
+    their nodes shifted to the batch's rows. Each member's sums are the same
+    numbers as its own launch would give (every block is summed in order).
+    """
+    out = [None] * len(requests)
+    shared: dict = {}                   # id of the batch's points → the requests on it
+    for q, (jac, row_sets) in enumerate(requests):
         sets = [(np.asarray(n), np.asarray(b, dtype=np.float64), np.asarray(r, dtype=np.float64))
                 for n, b, r in row_sets]
-        if not sets:
-            return []
-        if self.extra is not None:
-            return [gauss_newton(self.rows(n, b), r) for n, b, r in sets]
-        G, K = self.twist.shape[0], self.n_columns
-        block = np.concatenate([i * G + self.part[n] for i, (n, _, _) in enumerate(sets)])
+        if jac.extra is not None:
+            out[q] = [gauss_newton(jac.rows(n, b), r) for n, b, r in sets]
+        elif sets:
+            shared.setdefault(id(jac.batch[0]), []).append((q, jac, sets))
+        else:
+            out[q] = []
+    for group in shared.values():
+        points, camera, _ = group[0][1].batch
+        blocks, rows = [], []
+        for q, jac, sets in group:
+            G = jac.twist.shape[0]
+            for n, b, r in sets:
+                blocks.append(len(rows) * G + jac.part[n])
+                rows.append((n + jac.batch[2], b, r))
+        block = np.concatenate(blocks)
         order = np.argsort(block, kind="stable")
-        nodes, b, r = (np.concatenate([s[k] for s in sets])[order] for k in range(3))
-        start = np.searchsorted(block[order], np.arange(len(sets) * G + 1))
-        w, Q = wrench_blocks(self.points, self.camera, nodes, b, r, start)
-        T = self.twist.reshape(G * 6, K)
-        return [(w[i * G:(i + 1) * G].ravel() @ T,
-                 T.T @ np.matmul(Q[i * G:(i + 1) * G], self.twist).reshape(G * 6, K)) for i in range(len(sets))]
+        nodes, b, r = (np.concatenate([s[k] for s in rows])[order] for k in range(3))
+        G = group[0][1].twist.shape[0]
+        start = np.searchsorted(block[order], np.arange(len(rows) * G + 1))
+        w, Q = wrench_blocks(points, camera, nodes, b, r, start)
+        i = 0
+        for q, jac, sets in group:
+            K = jac.n_columns
+            T = jac.twist.reshape(G * 6, K)
+            out[q] = [(w[j * G:(j + 1) * G].ravel() @ T,
+                       T.T @ np.matmul(Q[j * G:(j + 1) * G], jac.twist).reshape(G * 6, K))
+                      for j in range(i, i + len(sets))]
+            i += len(sets)
+    return out

@@ -43,8 +43,8 @@ from silpose.kernels import (Raster, Visibility, accumulate, distance_transform,
 
 from .body import BodyModel
 from .camera import Camera
-from .jacobian import NodeJacobian, vjp_rows
-from .projection import ModelProjection, project_model
+from .jacobian import NodeJacobian, normal_equations, vjp_rows
+from .projection import ModelProjection, project_models
 from .render import rasterize_nodes
 
 #: Default σ of each term: area relative to S_g; attraction and explanation in
@@ -136,12 +136,14 @@ class Observation:
 
 @dataclass
 class ModelView:
-    """The model seen by one camera at one parameter vector."""
+    """The model seen by one camera at one parameter vector (one member of a batch of them)."""
 
     projection: ModelProjection
     raster: Raster
     visibility: Visibility
     triangles: np.ndarray
+    samples: "_Samples | None" = None   # the batch's sampler (one launch per field for all members)
+    member: int = 0
     n_columns: int = field(init=False)
 
     def __post_init__(self):
@@ -151,34 +153,72 @@ class ModelView:
     def J(self) -> NodeJacobian:
         return self.projection.jacobian
 
+    def sample(self, field: Field, hessian: bool = False):
+        """``field.sample`` at the nodes in front of the camera (those of every member at once)."""
+        if self.samples is None:
+            xy, front = self.projection.xy, self.projection.in_front
+            return field.sample(xy if front.all() else xy[front], hessian=hessian)
+        return self.samples(field, hessian)[self.member]
+
+
+class _Samples:
+    """Fields sampled at the in-front nodes of a batch of views: one launch per field, split per member."""
+
+    def __init__(self, projections):
+        self.projections, self._done = projections, {}
+
+    def __call__(self, field: Field, hessian: bool):
+        key = (id(field), hessian)
+        if key not in self._done:
+            points = [p.xy if p.in_front.all() else p.xy[p.in_front] for p in self.projections]
+            value, grad, hess = field.sample(np.concatenate(points), hessian=hessian)
+            cut = np.cumsum([len(p) for p in points])[:-1]
+            self._done[key] = (field, list(zip(np.split(value, cut), np.split(grad, cut),
+                                               np.split(hess, cut) if hessian else [None] * len(points))))
+        return self._done[key][1]
+
 
 def view_model(model: BodyModel, params, camera: Camera, columns=None, kinematics=None) -> ModelView:
     """Project, rasterise and find what is visible (paper 4.1: frame and z buffers)."""
-    proj = project_model(model, params, camera, columns=columns, kinematics=kinematics)
-    raster = rasterize_nodes(model, proj.xy, proj.depth, camera)
-    vis = visible_area(raster, proj.xy, proj.depth, model.triangles, incident=model.incidence,
-                       near=camera.near)
-    return ModelView(proj, raster, vis, model.triangles)
+    return view_models(model, [params], camera, columns, None if kinematics is None else [kinematics])[0]
+
+
+def view_models(model: BodyModel, params, camera: Camera, columns=None, kinematics=None) -> list[ModelView]:
+    """:func:`view_model` for B parameter vectors (B, P): one launch per stage for all of them."""
+    projections = project_models(model, params, camera, columns=columns, kinematics=kinematics)
+    xy = np.stack([p.xy for p in projections])
+    depth = np.stack([p.depth for p in projections])
+    rasters = rasterize_nodes(model, xy, depth, camera)
+    visible = visible_area(rasters, xy, depth, model.triangles, incident=model.incidence, near=camera.near)
+    samples = _Samples(projections) if len(projections) > 1 else None
+    return [ModelView(p, r, v, model.triangles, samples, b)
+            for b, (p, r, v) in enumerate(zip(projections, rasters, visible))]
 
 
 def _scale(sigma: float) -> float:
     return 1.0 / (2.0 * sigma * sigma)
 
 
-def _run(view: ModelView, steps) -> list[Term]:
-    """Run terms written as steps (:func:`_term`): all their rows go through one kernel launch."""
-    terms, pending = [None] * len(steps), []
-    for i, step in enumerate(steps):
+def _run(views, steps) -> list[list[Term]]:
+    """Run terms written as steps (:func:`_term`), per view its list of steps: all their rows,
+    of every view, go through one kernel launch."""
+    terms, pending = [[None] * len(s) for s in steps], []
+    for v, view_steps in enumerate(steps):
+        for i, step in enumerate(view_steps):
+            try:
+                pending.append((v, i, step, next(step)))
+            except StopIteration as done:       # a term that needs no sums through J
+                terms[v][i] = done.value
+    requests = {}
+    for v, _, _, rows in pending:
+        requests.setdefault(v, []).append(rows)
+    order = list(requests)
+    sums = dict(zip(order, normal_equations([(views[v].J, requests[v]) for v in order])))
+    for v, i, step, _ in pending:
         try:
-            pending.append((i, step, next(step)))
-        except StopIteration as done:       # a term that needs no sums through J
-            terms[i] = done.value
-    sums = view.J.normal_equations(*(rows for _, _, rows in pending)) if pending else []
-    for (i, step, _), received in zip(pending, sums):
-        try:
-            step.send(received)
+            step.send(sums[v].pop(0))
         except StopIteration as done:
-            terms[i] = done.value
+            terms[v][i] = done.value
     return terms
 
 
@@ -190,7 +230,7 @@ def _term(steps):
     :func:`evaluate` runs several with their rows in one launch."""
     @wraps(steps)
     def term(view: ModelView, obs: Observation, sigma: float, **options) -> Term:
-        return _run(view, [steps(view, obs, sigma, **options)])[0]
+        return _run([view], [[steps(view, obs, sigma, **options)]])[0][0]
 
     term.steps = steps
     return term
@@ -198,9 +238,15 @@ def _term(steps):
 
 def evaluate(view: ModelView, obs: Observation, terms: dict) -> dict[str, Term]:
     """Several terms at once, ``{name: (sigma, options)}`` of :data:`TERMS`, one kernel launch for their sums."""
+    return evaluate_batch([view], obs, terms)[0]
+
+
+def evaluate_batch(views, obs: Observation, terms: dict) -> list[dict[str, Term]]:
+    """:func:`evaluate` for the views of a batch (:func:`view_models`): one launch for all their sums."""
     names = list(terms)
-    steps = [TERMS[name].steps(view, obs, sigma, **options) for name, (sigma, options) in terms.items()]
-    return dict(zip(names, _run(view, steps)))
+    steps = [[TERMS[name].steps(view, obs, sigma, **options) for name, (sigma, options) in terms.items()]
+             for view in views]
+    return [dict(zip(names, t)) for t in _run(views, steps)]
 
 
 # ----------------------------------------------------------------------------- area
@@ -275,11 +321,11 @@ def _sampled(view: ModelView, field: Field, hessian: bool = False):
     node is in front. Nodes where the field vanishes (inside the silhouette, for
     D) add nothing to a term or its derivatives and are dropped here.
     """
-    front, xy = view.projection.in_front, view.projection.xy
+    front = view.projection.in_front
     nodes = np.flatnonzero(front)
     if nodes.size == 0:
         return None
-    value, grad, hess = field.sample(xy if nodes.size == front.size else xy[nodes], hessian=hessian)
+    value, grad, hess = view.sample(field, hessian)
     keep = np.flatnonzero(value)
     return (nodes[keep], value[keep], grad[keep], hess[keep] if hessian else None, 1.0 / front.size)
 

@@ -18,7 +18,6 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
-from scipy.linalg import LinAlgError, lapack
 
 #: What :attr:`OptimizeResult.status` can say.
 STATUS = {
@@ -163,42 +162,34 @@ def minimize(evaluate: Callable[[np.ndarray], Evaluation], x0, lower, upper, *,
     H. B. Nielsen, "Damping parameter in Marquardt's method", IMM-REP-1999-05,
     Technical University of Denmark, 1999.
     """
-    if scaling not in ("diag", "identity"):
-        raise ValueError(f"scaling must be 'diag' or 'identity', got {scaling!r}")
-    x, lower, upper = _start(x0, lower, upper, names)
-    ev = _checked(evaluate(x.copy()), x.size)
-    lam, nu = float(lam0), 2.0
-    history: list[dict] = []
-    if not _finite(ev):
-        return OptimizeResult(x, ev.energy, 0, False, "nonfinite_start", lam, history, ev)
-    extend, streak = None, 0  # the last step, to try again when it did better than predicted
-    while True:
-        free = _free(x, ev.gradient, lower, upper)
-        if np.max(np.abs(ev.gradient[free]), initial=0.0) <= gtol:
-            status = "gtol"
-            break
-        if len(history) >= max_iterations:
-            status = "max_iterations"
-            break
-        if extend is not None:
-            trial_x = np.clip(x + extend, lower, upper)
-            trial = _checked(evaluate(trial_x.copy()), x.size)
+    batch = None if callback is None else (lambda member, x, record: callback(x, record))
+    return minimize_batch(lambda xs, members: [evaluate(x) for x in xs], [x0], lower, upper,
+                          max_iterations=max_iterations, lam0=lam0, scaling=scaling, gtol=gtol, xtol=xtol,
+                          ftol=ftol, ptol=ptol, lam_max=lam_max, names=names, callback=batch)[0]
+
+
+class _Descent:
+    """One member's trust-region LM state (estimate, damping, history) and what it does with a trial."""
+
+    def __init__(self, x, ev: Evaluation, lam0: float):
+        self.x, self.ev, self.lam, self.nu = x, ev, float(lam0), 2.0
+        self.history: list[dict] = []
+        self.extend, self.streak = None, 0   # the last step, to try again when it did better than predicted
+        self.status = None if _finite(ev) else "nonfinite_start"
+
+    def take(self, trial_x, predicted, free, trial: Evaluation, ftol, ptol):
+        """Accept or reject the trial (``predicted`` None: an extension); returns the history record
+        and the stop it calls for (``ptol``, ``ftol`` or None)."""
+        x, ev = self.x, self.ev
+        record = {"iteration": len(self.history) + 1, "lam": self.lam, "trial_energy": float(trial.energy),
+                  "step_norm": float(np.linalg.norm(trial_x - x)), "n_active": int(x.size - free.sum())}
+        if predicted is None:
             accepted = _finite(trial) and trial.energy < ev.energy
-            record = {"iteration": len(history) + 1, "lam": lam, "trial_energy": float(trial.energy),
-                      "step_norm": float(np.linalg.norm(trial_x - x)), "accepted": bool(accepted),
-                      "ratio": float("nan"), "n_active": int(x.size - free.sum()), "extension": True}
-            streak += 1
-            extend = trial_x - x if accepted and streak < _MAX_EXTENSIONS else None
+            record.update(accepted=bool(accepted), ratio=float("nan"), extension=True)
+            self.streak += 1
+            self.extend = trial_x - x if accepted and self.streak < _MAX_EXTENSIONS else None
             stop = "ptol" if accepted and _moved(ev, trial) <= ptol else None
-            if accepted:
-                x, ev = trial_x, trial
         else:
-            trial_x, predicted, lam, stop = _step(ev, x, free, lower, upper, lam, scaling,
-                                                  lam_max, xtol)
-            if stop:
-                status = stop
-                break
-            trial = _checked(evaluate(trial_x.copy()), x.size)
             ratio = (ev.energy - trial.energy) / predicted if _finite(trial) else -np.inf
             accepted = ratio > _ACCEPT
             stop = None
@@ -206,33 +197,90 @@ def minimize(evaluate: Callable[[np.ndarray], Evaluation], x0, lower, upper, *,
                 stop = "ptol"
             elif accepted and ratio > 0.25 and ev.energy - trial.energy <= ftol * abs(ev.energy):
                 stop = "ftol"
-            record = {"iteration": len(history) + 1, "lam": lam,
-                      "trial_energy": float(trial.energy),
-                      "step_norm": float(np.linalg.norm(trial_x - x)), "accepted": bool(accepted),
-                      "ratio": float(ratio), "n_active": int(x.size - free.sum()), "extension": False}
+            record.update(accepted=bool(accepted), ratio=float(ratio), extension=False)
             if accepted:
                 # The model underestimated the decrease (residuals that vanish rather
                 # than shrink, e.g. pixels becoming covered): try the step once more.
-                extend = trial_x - x if ratio > _EXTEND and not stop else None
-                streak = 0
-                x, ev = trial_x, trial
-                lam = max(lam * max(1 / 3, 1 - (2 * ratio - 1) ** 3), _LAM_MIN)
-                nu = 2.0
+                self.extend = trial_x - x if ratio > _EXTEND and not stop else None
+                self.streak = 0
+                self.lam = max(self.lam * max(1 / 3, 1 - (2 * ratio - 1) ** 3), _LAM_MIN)
+                self.nu = 2.0
             else:
-                lam, nu = lam * nu, nu * 2
-        record.update(energy=float(ev.energy), terms=dict(ev.terms))
-        history.append(record)
-        if callback is not None and callback(x.copy(), record):
-            status = "callback"
+                self.lam, self.nu = self.lam * self.nu, self.nu * 2
+        if accepted:
+            self.x, self.ev = trial_x, trial
+        record.update(energy=float(self.ev.energy), terms=dict(self.ev.terms))
+        self.history.append(record)
+        return record, stop
+
+    def result(self) -> OptimizeResult:
+        return OptimizeResult(self.x, float(self.ev.energy), len(self.history), self.status in CONVERGED,
+                              self.status, self.lam, self.history, self.ev)
+
+
+def minimize_batch(evaluate: Callable[[list], list], x0, lower, upper, *, max_iterations: int = 50,
+                   lam0: float = 1e-3, scaling: str = "diag", gtol: float = 1e-8, xtol: float = 1e-10,
+                   ftol: float = 1e-12, ptol: float = 0.0, lam_max: float = 1e12, names=None,
+                   callback=None) -> list[OptimizeResult]:
+    """:func:`minimize` from B starts ``x0`` (B, P) at once, within the same bounds.
+
+    ``evaluate(xs, members) -> list[Evaluation]`` evaluates a list of parameter
+    vectors, of the members (indices into ``x0``) ``members``, together (one
+    batched evaluation of the energy per step). Each member is
+    its own trust-region LM, with its own ``λ``, active set and stopping; one
+    that stops leaves the batch, so every call of ``evaluate`` gets the trial
+    points of the members still running. The damped systems of a step are
+    solved together (stacked Cholesky). ``callback(member, x, record)``
+    returning True stops that member. A member's result is the same as
+    :func:`minimize` from its start.
+    """
+    if scaling not in ("diag", "identity"):
+        raise ValueError(f"scaling must be 'diag' or 'identity', got {scaling!r}")
+    starts = np.asarray(x0, dtype=np.float64)
+    if starts.ndim != 2:
+        raise ValueError(f"x0 must be a list of vectors (B, P), got shape {starts.shape}")
+    if starts.shape[0] == 0:
+        return []
+    clipped = [_start(x, lower, upper, names) for x in starts]
+    lower, upper = clipped[0][1], clipped[0][2]
+    xs = [c[0] for c in clipped]
+    first = evaluate([x.copy() for x in xs], list(range(len(xs))))
+    runs = [_Descent(x, _checked(ev, x.size), lam0) for x, ev in zip(xs, first)]
+    while True:
+        trials, steps = [], []   # (member, trial x, predicted or None for an extension, free)
+        for m, run in enumerate(runs):
+            if run.status is not None:
+                continue
+            free = _free(run.x, run.ev.gradient, lower, upper)
+            if np.max(np.abs(run.ev.gradient[free]), initial=0.0) <= gtol:
+                run.status = "gtol"
+            elif len(run.history) >= max_iterations:
+                run.status = "max_iterations"
+            elif run.extend is not None:
+                trials.append((m, np.clip(run.x + run.extend, lower, upper), None, free))
+            else:
+                steps.append((m, free))
+        solved = _steps([(runs[m].ev, runs[m].x, free, runs[m].lam) for m, free in steps], lower, upper,
+                        scaling, lam_max, xtol)
+        for (m, free), (trial_x, predicted, lam, stop) in zip(steps, solved):
+            runs[m].lam = lam
+            if stop:
+                runs[m].status = stop
+            else:
+                trials.append((m, trial_x, predicted, free))
+        if not trials:
             break
-        if stop:
-            status = stop
-            break
-        if lam > lam_max:
-            status = "lam_max"
-            break
-    return OptimizeResult(x, float(ev.energy), len(history), status in CONVERGED, status,
-                          lam, history, ev)
+        evaluations = evaluate([t[1].copy() for t in trials], [t[0] for t in trials])
+        for (m, trial_x, predicted, free), trial in zip(trials, evaluations):
+            run = runs[m]
+            record, stop = run.take(trial_x, predicted, free, _checked(trial, trial_x.size), ftol, ptol)
+            if callback is not None and callback(m, run.x.copy(), record):
+                run.status = "callback"
+            elif stop:
+                run.status = stop
+            elif run.lam > lam_max:
+                run.status = "lam_max"
+    return [run.result() for run in runs]
 
 
 def _start(x0, lower, upper, names):
@@ -284,69 +332,102 @@ def _free(x, g, lower, upper) -> np.ndarray:
     return ~(((x <= lower) & (g > 0)) | ((x >= upper) & (g < 0)))
 
 
-def _cholesky_solve(A, b) -> np.ndarray:
-    """x with A x = b for a symmetric positive definite A, by LAPACK (potrf, potrs); else LinAlgError."""
-    if b.size == 0:
-        return np.zeros(0)
-    factor, info = lapack.dpotrf(A, lower=True)
-    if info != 0:
-        raise LinAlgError("the damped system is not positive definite")
-    x, info = lapack.dpotrs(factor, b, lower=True)
-    if info != 0:
-        raise LinAlgError(f"potrs failed (info {info})")
-    return x
+def _cholesky_solve(A, b):
+    """x with A x = b for a stack of symmetric matrices A (M, k, k), by Cholesky, and which were
+    positive definite (M,) bool (x is 0 for the others)."""
+    M, k = b.shape
+    ok = np.ones(M, bool)
+    try:
+        L = np.linalg.cholesky(A)
+    except np.linalg.LinAlgError:                  # some are not: factor them one by one
+        L = np.zeros_like(A)
+        for m in range(M):
+            try:
+                L[m] = np.linalg.cholesky(A[m])
+            except np.linalg.LinAlgError:
+                ok[m], L[m] = False, np.eye(k)
+    ok &= np.isfinite(L).all(axis=(1, 2))
+    L[~ok] = np.eye(k)
+    y = np.linalg.solve(L, b[..., None])
+    x = np.linalg.solve(np.swapaxes(L, 1, 2), y)[..., 0]
+    x[~ok] = 0.0
+    return x, ok
 
 
-def _bounded_step(H, G, w, lam, x, free, lower, upper) -> np.ndarray:
-    """δ solving ``(H + λW) δ = −g`` on the free parameters, kept in the box.
+def _bounded_steps(H, G, w, lam, x, free, lower, upper):
+    """δ solving ``(H + λW) δ = −g`` on the free parameters, kept in the box, for a stack of members.
 
     Parameters that the step would push through a bound are held at it and the
     others re-solved, ``(H_mm + λW_m) δ_m = −(g_m + H_mb δ_b)``, up to three
-    times; what still overshoots is then clipped. Raises ``LinAlgError`` when
-    the damped system is not positive definite.
+    times; what still overshoots is then clipped. The held parameters' rows
+    and columns of every member's system are those of the identity (their δ
+    solves to 0 and is set), so that the systems stack. Returns δ (M, k) and
+    which members' damped systems were positive definite (M,).
     """
     move = free.copy()
     d = np.zeros_like(x)
+    ok = np.ones(len(x), bool)
+    eye = np.eye(x.shape[1], dtype=bool)
     for _ in range(3):
         held = ~move
-        rhs = -(G[move] + H[np.ix_(move, held)] @ d[held])
-        A = H[np.ix_(move, move)]
-        A[np.diag_indices_from(A)] += lam * w[move]
-        d[move] = _cholesky_solve(A, rhs)
+        rhs = np.where(move, -(G + np.matmul(H, np.where(held, d, 0.0)[..., None])[..., 0]), 0.0)
+        A = np.where(move[:, :, None] & move[:, None, :], H, 0.0)
+        A[:, eye] += np.where(move, lam[:, None] * w, 1.0)
+        step, solved = _cholesky_solve(A, rhs)
+        ok &= solved
+        d = np.where(move, step, d)
         target = np.clip(x + d, lower, upper)
         hit = move & (target != x + d)
         d = target - x
         if not hit.any():
             break
         move &= ~hit
-    return d
+    return d, ok
 
 
-def _step(ev: Evaluation, x, free, lower, upper, lam, scaling, lam_max, xtol):
-    """Solve ``(H + λW) δ = −g`` on the free parameters and project ``x + δ`` into the box.
+def _steps(members, lower, upper, scaling, lam_max, xtol):
+    """Per member ``(ev, x, free, λ)``: solve ``(H + λW) δ = −g`` on the free parameters and project
+    ``x + δ`` into the box, all members' systems together.
 
     ``λ`` is raised tenfold while ``H + λW`` is not positive definite or the
     projected step is not predicted to lower the energy (projection can spoil
     a Newton-like step; a larger ``λ`` turns it towards the projected
-    gradient, which always descends). Returns ``(trial, predicted, λ, None)``,
+    gradient, which always descends). Returns per member ``(trial, predicted, λ, None)``,
     or ``(None, None, λ, stop)`` with ``stop`` ``"xtol"`` or ``"lam_max"``.
     """
-    H, G = ev.hessian, ev.gradient
-    diag = np.diag(H)
-    mean = np.mean(np.abs(diag[free])) if free.any() else 1.0
-    mean = mean if mean > 0 else 1.0
-    w = np.maximum(diag, _W_FLOOR * mean) if scaling == "diag" else np.full(x.shape, mean)
-    xnorm = np.linalg.norm(x)
-    while lam <= lam_max:
-        try:
-            d = _bounded_step(H, G, w, lam, x, free, lower, upper)
-        except LinAlgError:
-            lam *= 10.0
-            continue
-        if np.linalg.norm(d) <= xtol * (xtol + xnorm):
-            return None, None, lam, "xtol"
-        predicted = -(G @ d + 0.5 * d @ H @ d)
-        if predicted > 0:
-            return np.clip(x + d, lower, upper), predicted, lam, None  # x + d may round past a bound
-        lam *= 10.0
-    return None, None, lam, "lam_max"
+    out = [None] * len(members)
+    if not members:
+        return out
+    H = np.stack([ev.hessian for ev, *_ in members])
+    G = np.stack([ev.gradient for ev, *_ in members])
+    x = np.stack([m[1] for m in members])
+    free = np.stack([m[2] for m in members])
+    lam = np.array([m[3] for m in members], dtype=np.float64)
+    diag = np.diagonal(H, axis1=1, axis2=2)
+    mean = np.array([np.mean(np.abs(dg[f])) if f.any() else 1.0 for dg, f in zip(diag, free)])
+    mean[~(mean > 0)] = 1.0
+    w = np.maximum(diag, _W_FLOOR * mean[:, None]) if scaling == "diag" else np.repeat(mean[:, None], x.shape[1], 1)
+    xnorm = np.linalg.norm(x, axis=1)
+    pending = np.flatnonzero(lam <= lam_max)
+    for m in np.flatnonzero(lam > lam_max):
+        out[m] = (None, None, lam[m], "lam_max")
+    while pending.size:
+        p = pending
+        d, ok = _bounded_steps(H[p], G[p], w[p], lam[p], x[p], free[p], lower, upper)
+        again = []
+        for i, m in enumerate(p):
+            if ok[i]:
+                if np.linalg.norm(d[i]) <= xtol * (xtol + xnorm[m]):
+                    out[m] = (None, None, lam[m], "xtol")
+                    continue
+                predicted = -(G[m] @ d[i] + 0.5 * d[i] @ H[m] @ d[i])
+                if predicted > 0:   # x + d may round past a bound
+                    out[m] = (np.clip(x[m] + d[i], lower, upper), predicted, lam[m], None)
+                    continue
+            lam[m] *= 10.0
+            if lam[m] > lam_max:
+                out[m] = (None, None, lam[m], "lam_max")
+            else:
+                again.append(m)
+        pending = np.array(again, dtype=int)
+    return out

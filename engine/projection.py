@@ -52,34 +52,58 @@ def project_model(model: BodyModel, params, camera: Camera, *, columns=None, jac
     ``dense`` also computes the (N, 2, K) array, ``jacobian.dense``, in the same
     kernel launch as the projection (otherwise it is computed when first asked).
     """
-    x = model.check(params)
+    return project_models(model, [params], camera, columns=columns, jacobian=jacobian, dense=dense,
+                          kinematics=None if kinematics is None else [kinematics])[0]
+
+
+def project_models(model: BodyModel, params, camera: Camera, *, columns=None, jacobian: bool = True,
+                   dense: bool = False, kinematics=None) -> list[ModelProjection]:
+    """:func:`project_model` for B parameter vectors ``params`` (B, P) at once: one kernel launch.
+
+    ``kinematics``, optional, is the list of their ``model.kinematics``. The
+    members' arrays are views of batch-wide arrays, which their Jacobians
+    share (:func:`~silpose.engine.jacobian.normal_equations` sums over all in one launch).
+    """
+    xs = [model.check(x) for x in params]
     cols = np.flatnonzero(model.estimated) if columns is None else np.asarray(columns, dtype=int)
-    kin = kinematics or model.kinematics(x)
+    kins = kinematics or [model.kinematics(x) for x in xs]
     cam = (camera.fx, camera.fy, camera.cx, camera.cy, camera.R, camera.t)
     art = model.articulation(cols)
+    locals_ = [model.local_nodes(x) for x in xs]
+    shared = all(p is locals_[0] for p in locals_)   # the shapes' cache: one array while the shapes agree
+    local = locals_[0].reshape(-1, 3) if shared else np.stack(locals_).reshape(len(xs), -1, 3)
+    rotation = np.stack([k.rotation for k in kins])
+    origin = np.stack([k.origin for k in kins])
+    twists = np.stack([k.twists for k in kins])
 
-    def articulated(with_jacobian):      # the mesh A(x_a, x_i, D_p) placed and projected in one kernel
-        return project_articulated(model.local_nodes(x).reshape(-1, 3), kin.rotation, kin.origin, *cam,
-                                   articulation=art, twists=kin.twists, near=camera.near,
+    def articulated(b, with_jacobian):   # the mesh A(x_a, x_i, D_p) placed and projected in one kernel
+        every = slice(None) if b is None else b  # (all members, or member b alone)
+        return project_articulated(local if shared else local[every], rotation[every], origin[every], *cam,
+                                   articulation=art, twists=twists[every], near=camera.near,
                                    jacobian=with_jacobian)
 
-    verts, xy, depth, C, J = articulated(jacobian and dense)
+    verts, xy, depth, C, J = articulated(None, jacobian and dense)
+    front = depth > camera.near
     if not jacobian:
-        return ModelProjection(verts, xy, depth, depth > camera.near, None, cols)
+        return [ModelProjection(verts[b], xy[b], depth[b], front[b], None, cols) for b in range(len(xs))]
     shape = np.flatnonzero((cols >= model.shape_slice.start) & (cols < model.shape_slice.stop))
-    extra = None
-    if shape.size:
-        extra = np.zeros((model.n_nodes, 2, cols.size))
-        for k in shape:
-            extra[:, :, k] = _shape_column(model, x, kin, C, cols[k])
+    batch = (verts.reshape(-1, 3), C.reshape(-1, 2, 3))
+    out = []
+    for b, (x, kin) in enumerate(zip(xs, kins)):
+        extra = None
+        if shape.size:
+            extra = np.zeros((model.n_nodes, 2, cols.size))
+            for k in shape:
+                extra[:, :, k] = _shape_column(model, x, kin, C[b], cols[k])
 
-    def dense_jacobian():
-        full = articulated(True)[4] if J is None else J
-        return full if extra is None else full + extra
+        def dense_jacobian(b=b, extra=extra):
+            full = articulated(b, True)[4] if J is None else J[b]
+            return full if extra is None else full + extra
 
-    factors = NodeJacobian(verts, C, model.vertex_part, lambda: art.twist_matrix(kin.twists), extra=extra,
-                           dense=dense_jacobian)
-    return ModelProjection(verts, xy, depth, depth > camera.near, factors, cols)
+        factors = NodeJacobian(verts[b], C[b], model.vertex_part, lambda kin=kin: art.twist_matrix(kin.twists),
+                               extra=extra, dense=dense_jacobian, batch=(*batch, b * model.n_nodes))
+        out.append(ModelProjection(verts[b], xy[b], depth[b], front[b], factors, cols))
+    return out
 
 
 def _shape_column(model, x, kin, C, c) -> np.ndarray:

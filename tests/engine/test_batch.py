@@ -1,0 +1,101 @@
+"""fit_batch: B fits stepped together give what fit_frame gives from each start alone."""
+
+import numpy as np
+import pytest
+
+from silpose.engine import BodyModel, Camera, fit_batch, fit_frame, render_silhouette
+from silpose.engine import likelihood as lk
+
+
+@pytest.fixture(scope="module")
+def model():
+    return BodyModel.default(8, 12)
+
+
+@pytest.fixture(scope="module")
+def camera():
+    return Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=240, height=180)
+
+
+@pytest.fixture(scope="module")
+def scene(model, camera):
+    truth = model.pose(l_elbow=0.8, r_shoulder_z=0.9, l_hip_x=0.4, l_knee=0.5, root_ry=0.3)
+    return truth, render_silhouette(model, truth, camera)
+
+
+def start(model, truth, deg, seed):
+    rng = np.random.default_rng(seed)
+    x = truth.copy()
+    x[6:model.n_joint] += np.radians(deg) * rng.standard_normal(model.n_joint - 6)
+    x[:3] += rng.normal(0, 0.002 * deg, 3)
+    return model.check(x, clip=True)
+
+
+def same(batched, alone):
+    assert batched.energy == pytest.approx(alone.energy, rel=1e-9)
+    assert batched.iterations == alone.iterations and batched.status == alone.status
+    np.testing.assert_allclose(batched.params, alone.params, rtol=0, atol=1e-9)
+
+
+def test_identical_starts_give_fit_frames_result(model, camera, scene):
+    truth, sil = scene
+    x0 = start(model, truth, 5.0, seed=1)
+    alone = fit_frame(model, camera, sil, x0, max_iterations=12)
+    for res in fit_batch(model, camera, sil, [x0] * 4, max_iterations=12):
+        same(res, alone)
+
+
+def test_mixed_starts_stop_each_on_their_own(model, camera, scene):
+    truth, sil = scene
+    near = start(model, truth, 1.0, seed=2)
+    far = start(model, truth, 25.0, seed=3)
+    bad = truth.copy()
+    bad[:3] += (1.5, 0.0, 0.0)                       # beside the silhouette: a fit that gets nowhere fast
+    inits = [near, far, bad, near]
+    results = fit_batch(model, camera, sil, inits, max_iterations=10)
+    for res, x0 in zip(results, inits):
+        same(res, fit_frame(model, camera, sil, x0, max_iterations=10))
+    assert len({r.iterations for r in results}) > 1       # they did not run in lockstep
+    assert results[0].iou > results[2].iou
+
+
+def test_bounds_hold_for_every_member(model, camera, scene):
+    truth, sil = scene
+    lo, hi = model.limits
+    inits = []
+    for seed in range(4):
+        x = start(model, truth, 40.0, seed=10 + seed)
+        joints = np.arange(6, model.n_joint)
+        x[joints[seed::4]] = (lo if seed % 2 else hi)[joints[seed::4]]   # some joints at a limit
+        inits.append(x)
+    seen = {m: [] for m in range(len(inits))}
+    results = fit_batch(model, camera, sil, inits, max_iterations=8,
+                        callback=lambda m, x, rec: seen[m].append(x) and False)
+    cols = np.flatnonzero(model.estimated)
+    for m, res in enumerate(results):
+        assert np.all(res.params >= lo) and np.all(res.params <= hi)
+        assert seen[m] and all(np.all(x >= lo[cols]) and np.all(x <= hi[cols]) for x in seen[m])
+
+
+def test_batched_terms_equal_each_view_alone(model, camera, scene):
+    truth, sil = scene
+    obs = lk.Observation(camera, sil)
+    cols = np.flatnonzero(model.estimated)
+    xs = [start(model, truth, 10.0, seed=s) for s in range(3)]
+    options = {name: (lk.SIGMA[name], {}) for name in ("area", "attraction", "explanation", "inside")}
+    together = lk.evaluate_batch(lk.view_models(model, xs, camera, cols), obs, options)
+    for x, terms in zip(xs, together):
+        alone = lk.evaluate(lk.view_model(model, x, camera, cols), obs, options)
+        for name in options:
+            assert terms[name].energy == alone[name].energy
+            np.testing.assert_array_equal(terms[name].gradient, alone[name].gradient)
+            np.testing.assert_array_equal(terms[name].hessian, alone[name].hessian)
+
+
+def test_init_is_clipped_into_the_limits(model, camera, scene):
+    truth, sil = scene
+    x = truth.copy()
+    x[model.index["l_knee"]] = -0.5
+    with pytest.warns(UserWarning, match="l_knee"):
+        res = fit_batch(model, camera, sil, [x, truth], max_iterations=1)
+    assert res[0].params[model.index["l_knee"]] >= model.limits[0][model.index["l_knee"]]
