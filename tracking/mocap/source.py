@@ -207,5 +207,10 @@ class MocapSource:
         return [self.frame(index, v) for v in range(self.views)]
 
     def __iter__(self) -> Iterator[Frame]:
+        """Frames in order; with several views each holds every view's image (``Frame.views``)."""
         for index in range(self._range.start, self._range.start + self._count):
-            yield self.frame(index)
+            if self.views == 1:
+                yield self.frame(index)
+            else:
+                images = tuple(f.image for f in self.frames(index))
+                yield Frame(index, index / self.fps, images[0], images)
