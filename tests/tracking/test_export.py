@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
+import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -139,6 +142,32 @@ def test_bvh_metres_and_rest_pose_upright_facing_forward(tmp_path, model):
     assert min(p["l_toe"][1], p["r_toe"][1]) == pytest.approx(0.0, abs=0.05)  # stands on y = 0
     assert p["l_toe"][2] > p["l_ankle"][2] and p["r_toe"][2] > p["r_ankle"][2]  # faces +z
     assert p["l_shoulder"][0] > p["r_shoulder"][0]  # its left towards +x
+
+
+def test_blender_imports_the_bvh(run, model, poses, tmp_path):
+    """Blender's own importer (headless), at its defaults (BVH y up, -z forward): one bone
+    per joint, one frame per logged frame at the source's rate, and every joint where the
+    model puts it, mapped to Blender's z-up axes (x, -z, y): upright, facing Blender's front."""
+    if not shutil.which("blender"):
+        pytest.skip("blender is not installed: the Blender import check is skipped")
+    path, report = tmp_path / "run.bvh", tmp_path / "blender.json"
+    path.write_text(export(run, "bvh").text)
+    script = Path(__file__).parent / "blender" / "import_bvh.py"
+    done = subprocess.run(["blender", "-b", "--factory-startup", "--python-exit-code", "1", "--python",
+                           str(script), "--", str(path), str(report), "0.01"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    out = json.loads(report.read_text())
+    assert out["bones"] == len(model.parts)
+    assert out["action_range"] == [1, len(poses)] and out["fps"] == FPS
+    want = expected_params(poses)
+    for f in range(len(poses)):
+        truth = dict(zip(model.joint_names, model.joint_positions(want[f]) @ [[1, 0, 0], [0, 0, 1], [0, -1, 0]]))
+        frame = out["frames"][str(f + 1)]
+        got = {**frame["heads"], **{END_OF[name]: p for name, p in frame["tails"].items()}}
+        assert got.keys() == truth.keys()
+        worst = max(np.linalg.norm(np.subtract(got[k], truth[k])) for k in truth)
+        assert worst < 1e-3, f"frame {f}: Blender's joints {worst * 1e3:.3f} mm from the model's"
 
 
 def test_trc_header_and_markers(run, model, poses, tmp_path):
