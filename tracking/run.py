@@ -300,12 +300,13 @@ def record_frame(run: Run, frame: Frame, step: Step, *, images: bool) -> tuple[F
     rec = FrameRecord(frame.index, frame.time_s, {})
     if images:
         rec.image, rec.silhouette = frame.image, step.silhouette
-    if step.result is not None:
+    res = step.result
+    mask = res.masks[0] if res is not None and step.view_ious[0] is not None else None  # the model's
+    if res is not None:
         rec.parts, rec.joints = scene(run.model, step.params)
         if images:
             rec.overlay = draw_overlay(frame.image, run.model, step.params, run.camera,
-                                       silhouette=step.silhouette,
-                                       mask=step.result.masks[0] if step.view_ious[0] is not None else None)
+                                       silhouette=step.silhouette, mask=mask)
     errors = None
     if run.truth is not None:
         x_true, j_true = run.truth(frame.index), run.source.truth_joints(frame.index)
@@ -317,11 +318,10 @@ def record_frame(run: Run, frame: Frame, step: Step, *, images: bool) -> tuple[F
                                                               x_true, j_true)
     rec.calibration = calibration(run.camera)
     if images:
-        res = step.result
         text = status_text(frame.index, step.status, None if res is None else res.iou,
                            None if res is None else res.energy)
-        rec.annotations = annotations(run.model, step.params, run.camera, silhouette=step.silhouette,
-                                      text=text)
+        rec.annotations = annotations(run.model, step.params, run.camera, mask=mask,
+                                      silhouette=step.silhouette, text=text)
     step.timings_ms["log"] = 1e3 * (time.perf_counter() - clock)
     rec.fit = _fit_dict(step, frame.time_s, run.model, view_names(run.source))
     return rec, errors
