@@ -87,7 +87,13 @@ def export_rows(run: str | os.PathLike) -> list[dict]:
 
 def table_text(rows: list[dict], format: str) -> str:
     """The rows as CSV (every key a column, in order of first appearance; blank where a
-    row lacks it) or as a JSON array."""
+    row lacks it) or as a JSON array.
+
+    Examples
+    --------
+    >>> table_text([{"index": 0, "iou": 0.9}, {"index": 1}], "csv").splitlines()
+    ['index,iou', '0,0.9', '1,']
+    """
     out = io.StringIO()
     if format == "json":
         json.dump(rows, out, indent=1)
@@ -216,7 +222,16 @@ def _units(units: str | None, format: str) -> tuple[str, float]:
 
 
 def bvh_text(motion: Motion, units: str = "cm") -> str:
-    """The motion as a BVH file (see the module's notes), lengths in ``units``."""
+    """The motion as a BVH file (see the module's notes), lengths in ``units``.
+
+    Examples
+    --------
+    >>> model = BodyModel.default(rings=4, segments=6)
+    >>> rest = Motion(model, np.array([0]), np.array([0.0]), model.rest_pose()[None], np.array([False]), 25.0)
+    >>> text = bvh_text(rest)
+    >>> text.splitlines()[:2], text.count("JOINT") + 1, text.splitlines()[-2:-1]
+    (['HIERARCHY', 'ROOT root'], 17, ['Frame Time: 0.04000000'])
+    """
     units, scale = _units(units, "bvh")
     model = motion.model
     x0 = motion.skeleton
@@ -269,7 +284,15 @@ def _tree_order(children: dict[int, list[int]], i: int) -> list[int]:
 
 
 def trc_text(motion: Motion, units: str = "mm", name: str = "run.trc") -> str:
-    """The joint centres as an OpenSim TRC marker file (tab-separated), lengths in ``units``."""
+    """The joint centres as an OpenSim TRC marker file (tab-separated), lengths in ``units``.
+
+    Examples
+    --------
+    >>> model = BodyModel.default(rings=4, segments=6)
+    >>> rest = Motion(model, np.array([0]), np.array([0.0]), model.rest_pose()[None], np.array([False]), 25.0)
+    >>> trc_text(rest).splitlines()[2].split()
+    ['25', '25', '1', '22', 'mm', '25', '1', '1']
+    """
     units, scale = _units(units, "trc")
     names = motion.model.joint_names
     joints = scale * motion.joints()
