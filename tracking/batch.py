@@ -2,7 +2,7 @@
 
 Tracking is stateful within a sequence and independent across sequences, so
 the unit of work is one sequence: :func:`track_sequence` runs
-:func:`~silpose.tracking.tracker.track` on it into ``OUTDIR/<name>.mcap``.
+:func:`~silpose.tracking.run.track` on it into ``OUTDIR/<name>.mcap``.
 :func:`run_batch` spreads the sequences over Ray (a local instance with one
 worker per core by default, or a running cluster at ``address``), each task
 pinned to one thread for Taichi and BLAS (:data:`THREAD_ENV`) so that workers
@@ -36,6 +36,7 @@ import os
 import re
 import sys
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -152,14 +153,16 @@ def _row(seq: Sequence, status: str, **values) -> dict:
 def track_sequence(seq: Sequence, options: dict) -> dict:
     """Track one sequence into its log; its summary row, ``ok`` or ``failed`` with the error.
 
-    ``options`` are passed to :func:`~silpose.tracking.tracker.track`
+    ``options`` are passed to :func:`~silpose.tracking.run.track`
     (``frames``, ``start``, ``images``, ``image_every``, ``camera``,
-    ``config``). This is the body of the Ray task.
+    ``config``). The log is replaced where it exists (``overwrite``): the batch
+    tracks only into logs it found incomplete. This is the body of the Ray task.
     """
     from . import track
 
     try:
-        s = track(None if seq.source == "demo" else seq.source, seq.output, progress=False, **options)
+        s = track(None if seq.source == "demo" else seq.source, seq.output, progress=False, overwrite=True,
+                  **options)
     except UserError as exc:
         return _row(seq, "failed", error=str(exc))
     except Exception as exc:  # a bug in one sequence must not stop the batch: its row says what
@@ -187,7 +190,9 @@ def _finished(seq: Sequence, start: int, frames: int | None, previous: dict) -> 
     if not os.path.isfile(seq.output):
         return None
     try:
-        s = log_summary(seq.output)
+        with warnings.catch_warnings():  # a truncated log is no news here: it is tracked again
+            warnings.simplefilter("ignore")
+            s = log_summary(seq.output)
         run = (s["config"] or {}).get("run", {})
         if s["truncated"] or run.get("start") != start or run.get("frames") != frames:
             return None
@@ -339,7 +344,7 @@ def run_batch(sources, outdir, *, workers: int | None = None, address: str | Non
     address
         A running Ray cluster to join (``ray.init(address=...)``).
     frames, start, images, image_every, camera, config
-        As for :func:`~silpose.tracking.tracker.track`, for every sequence.
+        As for :func:`~silpose.tracking.run.track`, for every sequence.
     retries
         Ray's ``max_retries`` of a task whose worker dies.
     use_ray

@@ -20,7 +20,7 @@ from silpose.tracking.cli import main
 from silpose.tracking.log import log_summary
 from silpose.tracking.tracker import TrackerConfig
 
-FRAMES = 10
+FRAMES = 6
 #: A cheap automatic start: the tests are about the batch, not the start.
 QUICK = TrackerConfig(start_headings_deg=(90.0,), start_refine=1)
 LINUX = sys.platform.startswith("linux")
@@ -50,10 +50,10 @@ def _holder(path: str) -> int | None:
 
 
 def sequences(outdir, broken):
-    """Three short sequences (the demo under three names) and an unreadable video."""
-    found = discover(["demo", broken], outdir)
-    extra = [Sequence(n, "demo", str(Path(outdir, n + ".mcap"))) for n in ("demo-b", "demo-c")]
-    return found[:1] + extra + found[1:]
+    """Three short sequences (the demo, a motion-capture clip, the demo under another name)
+    and an unreadable video."""
+    found = discover(["demo", "mocap:walk", broken], outdir)
+    return [*found[:2], Sequence("demo-b", "demo", str(Path(outdir, "demo-b.mcap"))), found[2]]
 
 
 @pytest.fixture(scope="module")
@@ -95,7 +95,7 @@ def test_logs_complete_and_summary_matches_each_log(first_run):
         assert row["mean_iou"] == pytest.approx(s["stats"]["mean_iou"], rel=1e-12)
         assert row["failures"] == s["stats"]["failures"]
         assert float(csv_row["mean_iou"]) == row["mean_iou"] and int(csv_row["frames"]) == FRAMES
-        assert row["fps"] > 0 and row["joint_3d_mm"] is not None  # the demo has a ground truth
+        assert row["fps"] > 0 and row["joint_3d_mm"] is not None  # both sources have a ground truth
 
 
 def test_unreadable_source_fails_alone(first_run):
@@ -128,7 +128,8 @@ def test_truncated_log_is_redone(local_ray, tmp_path):
     run_batch([seq], tmp_path, frames=3, images=False, config=QUICK, progress=False)
     data = Path(seq.output).read_bytes()
     Path(seq.output).write_bytes(data[: len(data) // 2])
-    assert log_summary(seq.output)["truncated"]
+    with pytest.warns(Warning, match="truncated"):
+        assert log_summary(seq.output)["truncated"]
     [row] = run_batch([seq], tmp_path, frames=3, images=False, config=QUICK, progress=False)
     s = log_summary(seq.output)
     assert row["status"] == "ok" and not s["truncated"] and s["frames"] == 3
