@@ -503,9 +503,13 @@ class BodyModel:
             json.dump(self.to_json_dict(params, **kwargs), fh, indent=2)
 
     def load_pose(self, path, base=None) -> np.ndarray:
+        """Parameters from a pose JSON file (:meth:`from_json_dict`); a file that is not
+        UTF-8 JSON is a ``ValueError`` that names it."""
         try:
-            with open(path) as fh:
+            with open(path, encoding="utf-8") as fh:
                 data = json.load(fh)
         except json.JSONDecodeError as exc:
             raise ValueError(f"pose file {path} is not valid JSON ({exc.msg}, line {exc.lineno})") from None
+        except UnicodeDecodeError:
+            raise ValueError(f"pose file {path} is not a JSON text file (binary data)") from None
         return self.from_json_dict(data, base)

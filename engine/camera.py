@@ -131,17 +131,48 @@ class Camera:
 
     @classmethod
     def from_dict(cls, d: dict) -> "Camera":
-        """From :meth:`to_dict`'s keys, or OpenCV-style ``{"K": 3x3, "width", "height", "rvec"?, "tvec"?}``."""
+        """From :meth:`to_dict`'s keys, or OpenCV-style ``{"K": 3x3, "width", "height", "rvec"?, "tvec"?}``.
+
+        Every field is checked for its type and shape first: a bad one is a
+        ``ValueError`` that names it (``camera R must be 3x3 numbers, got 'identity'``).
+
+        Examples
+        --------
+        >>> cam = Camera.from_dict({"fx": 500, "fy": 500, "cx": 319.5, "cy": 239.5, "width": 640, "height": 480})
+        >>> float(cam.fx), cam.width
+        (500.0, 640)
+        """
         if not isinstance(d, dict):
             raise ValueError("camera JSON must be an object")
-        try:
-            if "K" in d:
-                return cls.from_opencv(d["K"], d["width"], d["height"], d.get("rvec"), d.get("tvec"))
-            return cls(float(d["fx"]), float(d["fy"]), float(d["cx"]), float(d["cy"]),
-                       int(d["width"]), int(d["height"]), np.asarray(d.get("R", np.eye(3))),
-                       np.asarray(d.get("t", np.zeros(3))))
-        except KeyError as exc:
-            raise ValueError(f"camera JSON lacks the key {exc.args[0]!r}") from None
+
+        def get(key):
+            if key not in d:
+                raise ValueError(f"camera JSON lacks the key {key!r}")
+            return d[key]
+
+        def numbers(key, shape, default=None):
+            value = get(key) if default is None else d.get(key, default)
+            try:
+                a = np.asarray(value, dtype=np.float64)
+            except (TypeError, ValueError):  # a string, or ragged rows
+                a = None
+            if a is None or (a.shape != shape and (len(shape) != 1 or a.size != shape[0])):
+                what = "a number" if not shape else f"{'x'.join(map(str, shape))} numbers"
+                raise ValueError(f"camera {key} must be {what}, got {value!r}"[:200])
+            return a.reshape(shape)
+
+        def whole(key):
+            value = get(key)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value):
+                raise ValueError(f"camera {key} must be a whole number, got {value!r}"[:200])
+            return int(value)
+
+        if "K" in d:
+            rvec, tvec = (None if d.get(k) is None else numbers(k, (3,)) for k in ("rvec", "tvec"))
+            return cls.from_opencv(numbers("K", (3, 3)), whole("width"), whole("height"), rvec, tvec)
+        fx, fy, cx, cy = (float(numbers(k, ())) for k in ("fx", "fy", "cx", "cy"))
+        return cls(fx, fy, cx, cy, whole("width"), whole("height"), numbers("R", (3, 3), np.eye(3)),
+                   numbers("t", (3,), np.zeros(3)))
 
     def save(self, path) -> None:
         with open(path, "w") as fh:

@@ -318,6 +318,8 @@ def distance_transform(mask: np.ndarray, *, max_distance: float | None = None) -
     Matches ``scipy.ndimage.distance_transform_edt(~mask)`` to a mean error of
     well under 0.3 px (module notes; ``tests/kernels/test_fmm.py``).
     """
+    if max_distance is not None and not max_distance >= 0:
+        raise ValueError(f"max_distance must be >= 0 (or None), got {max_distance}")
     return march(bool_mask(mask), 0.0, stop=max_distance).distance
 
 

@@ -5,7 +5,8 @@ A suite is a function registered with :func:`suite`; it returns rows built by
 first call; that time is reported as ``compile_ms``, never mixed into the
 median), then times the implementations alternately so that machine noise hits
 them alike. Suite modules live in ``silpose.tracking.benchmarks`` and are found
-automatically.
+automatically. A suite registered with ``opt_in=True`` (a long soak) runs only
+when named, never in the default run.
 """
 
 from __future__ import annotations
@@ -21,16 +22,21 @@ from dataclasses import asdict, dataclass, field
 from typing import Callable
 
 SUITES: dict[str, list[Callable[[bool], list["Row"]]]] = {}
+#: Suites that run only when named (``silpose bench --suite NAME``).
+OPT_IN: set[str] = set()
 
 
-def suite(name: str):
+def suite(name: str, *, opt_in: bool = False):
     """Register ``fn(quick: bool) -> list[Row]`` as part of the suite ``name``.
 
     Several modules may add to one suite (``kernels`` has a module per kernel).
+    ``opt_in`` leaves the suite out of the default run (all suites but these).
     """
 
     def register(fn):
         SUITES.setdefault(name, []).append(fn)
+        if opt_in:
+            OPT_IN.add(name)
         return fn
 
     return register
@@ -145,13 +151,14 @@ def table(rows: list[Row]) -> str:
 
 def run(names: list[str] | None = None, *, quick: bool = False, json_path: str | None = None,
         echo: Callable[[str], None] = print) -> dict:
-    """Run the named suites (all when ``None``), print the table, optionally write JSON."""
+    """Run the named suites (when ``None``, all but the :data:`OPT_IN` ones), print the
+    table, optionally write JSON."""
     discover()
     unknown = sorted(set(names or []) - set(SUITES))
     if unknown:
         raise ValueError(f"unknown bench suite(s) {unknown}; available: {sorted(SUITES)}")
     rows: list[Row] = []
-    for name in names or list(SUITES):
+    for name in names or [n for n in SUITES if n not in OPT_IN]:
         echo(f"# suite {name}{' (quick)' if quick else ''}")
         got = [row for fn in SUITES[name] for row in fn(quick)]
         echo(table(got))

@@ -1,17 +1,55 @@
 """The ``silpose`` command line: a thin layer over the engine and the tracker.
 
-User errors (bad files, bad values) print one line ``silpose: error: ...`` and
-exit with status 2; Ctrl-C exits with 130. Tracebacks are for bugs only.
+User errors (bad files, bad values, bad flags, a full disk) print one line
+``silpose: error: ...`` and exit with status 2; Ctrl-C exits with 130 and
+SIGTERM, handled as Ctrl-C (the run log closed, its path said), with 143.
+Warnings print as one line ``silpose: warning: ...``. Tracebacks are for bugs
+only. No command writes over one of its inputs, nor over an existing file
+unless given ``--overwrite`` (:mod:`silpose.tracking.outputs`).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
-
+import threading
+import warnings
 
 from silpose.errors import UserError
+from silpose.tracking.outputs import check_outputs
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Ctrl-C would be, so that it unwinds (and closes logs) alike."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the one-line errors of the rest of the command line."""
+
+    def error(self, message: str):
+        self.exit(2, f"silpose: error: {message} (see {self.prog} --help)\n")
+
+
+def _whole(text: str) -> int:
+    """A whole number for a count flag: ``1e20`` or ``10**20`` is refused in one line."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if abs(value) > 2**31:
+        raise argparse.ArgumentTypeError(f"{text} is too large")
+    return value
+
+
+def _image_output(path: str) -> str:
+    import cv2
+
+    if not cv2.haveImageWriter(path):
+        raise UserError(f"output {path!r}: unsupported image extension {os.path.splitext(path)[1]!r} "
+                        f"(use .png or .jpg)", param="output")
+    return path
 
 
 # ----------------------------------------------------------------------------- render
@@ -45,14 +83,28 @@ def _floats(text: str, n: int, flag: str) -> tuple:
     return vals
 
 
+def _check_in_view(model, params, camera) -> None:
+    """Refuse a pose with a mesh node in the camera's own plane (depth 0, as at its centre):
+    such a node has no image point, the camera being inside the body."""
+    import numpy as np
+
+    xy = camera.project(model.mesh(model.check(params)).vertices).xy
+    bad = int((~np.isfinite(xy).all(axis=1)).sum())
+    if bad:
+        raise UserError(f"the pose puts {bad} mesh node(s) in the camera's plane (at its centre): the camera "
+                        f"is inside the body; move the camera or the pose")
+
+
 def cmd_render(args) -> int:
     import cv2
 
     from silpose.engine import BodyModel, draw_model
 
+    check_outputs([_image_output(args.output)], [args.pose, args.camera], overwrite=args.overwrite)
     model = BodyModel.default()
     params = model.load_pose(args.pose) if args.pose else model.rest_pose()
     camera = camera_from_args(args)
+    _check_in_view(model, params, camera)
     image = draw_model(model, params, camera)
     if not cv2.imwrite(args.output, image):
         raise UserError(f"cannot write image {args.output!r}")
@@ -78,6 +130,7 @@ def cmd_smooth(args) -> int:
     from silpose.engine.metrics import iou
     from silpose.engine.smoothing import skeleton_smoothing, smoothing_panel
 
+    check_outputs([_image_output(args.output)], [args.image], overwrite=args.overwrite)
     image = cv2.imread(args.image, cv2.IMREAD_GRAYSCALE)
     if image is None:
         raise UserError(f"cannot read image {args.image!r}")
@@ -96,6 +149,9 @@ def cmd_track(args) -> int:
     from silpose.tracking.sources import open_source
     from silpose.tracking.views import open_views
 
+    # before any source is opened; track() checks again against what the sources read
+    check_outputs([args.output], [*args.sources, args.calibration, args.camera, args.init, args.background],
+                  overwrite=args.overwrite)
     if len(args.sources) > 1 or args.calibration:
         if not args.calibration:
             raise UserError(f"{len(args.sources)} videos need --calibration (their cameras)")
@@ -116,7 +172,7 @@ def cmd_track(args) -> int:
     summary = track(source, args.output, start=args.start, frames=args.frames,  # logged with the run
                     init=args.init, camera=camera, roi=roi,
                     background=args.background, images=not args.no_images,
-                    image_every=args.image_every)
+                    image_every=args.image_every, overwrite=args.overwrite)
     print(summary)
     return 0
 
@@ -125,7 +181,7 @@ def cmd_track(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from silpose import __version__
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="silpose", description="3D human pose from silhouettes (Sminchisescu & Telea 2002).")
     parser.add_argument("--version", action="version", version=f"silpose {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
@@ -133,6 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("render", help="draw the body model at a pose to a PNG")
     p.add_argument("--pose", metavar="POSE.json", help="pose JSON {name: value}; default rest pose")
     p.add_argument("-o", "--output", default="render.png", help="output PNG")
+    p.add_argument("--overwrite", action="store_true", help="replace the output if it exists")
     _add_camera_flags(p)
     p.set_defaults(func=cmd_render)
 
@@ -148,20 +205,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threshold", type=float, metavar="T",
                    help="pruning threshold, px of boundary length; default: automatic")
     p.add_argument("-o", "--output", default="smooth.png", help="output panel PNG")
+    p.add_argument("--overwrite", action="store_true", help="replace the output if it exists")
     p.set_defaults(func=cmd_smooth)
 
     p = sub.add_parser("track", help="track a person through videos, folders of images, mocap or the demo")
     p.add_argument("sources", nargs="*", metavar="SOURCE", help="video file or folder of images (several, "
                    "one per view, with --calibration), or mocap:CLIP; none: the built-in demo")
     p.add_argument("-o", "--output", required=True, metavar="RUN.mcap", help="run log to write")
-    p.add_argument("--frames", type=int, metavar="N", help="track at most N frames")
-    p.add_argument("--start", type=int, default=0, metavar="K", help="first frame index")
+    p.add_argument("--overwrite", action="store_true", help="replace the run log if it exists")
+    p.add_argument("--frames", type=_whole, metavar="N", help="track at most N frames")
+    p.add_argument("--start", type=_whole, default=0, metavar="K", help="first frame index")
     p.add_argument("--init", metavar="POSE.json", help="pose of the first frame; default automatic")
     p.add_argument("--roi", metavar="x,y,w,h", help="box around the subject in the first frame")
     p.add_argument("--background", metavar="IMG", help="image of the empty scene; default the demo's, "
                    "else the temporal median of frames sampled over the source")
     p.add_argument("--no-images", action="store_true", help="leave the image channels out of the log")
-    p.add_argument("--image-every", type=int, default=1, metavar="K", help="log images every K-th frame")
+    p.add_argument("--image-every", type=_whole, default=1, metavar="K", help="log images every K-th frame")
     g = p.add_argument_group("camera (a JSON file; else the source's own, or a look-at camera from "
                              "these flags: 1.2 m high, 5 m from the subject, level)")
     g.add_argument("--camera", metavar="CAM.json", help="camera JSON (see Camera.save)")
@@ -187,24 +246,46 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminate(signum, frame) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # once: the log is being closed
+    raise Terminated
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    print(f"silpose: warning: {str(message).splitlines()[0]}", file=sys.stderr)
+
+
+def _one_line(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.strerror:  # "No space left on device: 'out.csv'"
+        return exc.strerror + (f": {exc.filename!r}" if exc.filename else "")
+    msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    param = getattr(exc, "param", None)
+    if param and msg.startswith(param):  # the library names its parameter, the user typed a flag
+        msg = "--" + param.replace("_", "-") + msg[len(param):]
+    return msg.replace("pass overwrite", "pass --overwrite")
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    in_main = threading.current_thread() is threading.main_thread()  # where signals can be handled
+    previous = signal.signal(signal.SIGTERM, _terminate) if in_main else None  # first of all
+    warnings.showwarning = _show_warning
+    warnings.simplefilter("default", UserWarning)  # each warning once
     try:
+        args = build_parser().parse_args(argv)
         return int(args.func(args) or 0)
-    except KeyboardInterrupt:
-        print("silpose: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        terminated = isinstance(exc, Terminated)
+        print(f"silpose: {'terminated' if terminated else 'interrupted'}", file=sys.stderr)
+        return 143 if terminated else 130
     except BrokenPipeError:  # e.g. `silpose log frames RUN.mcap | head`
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except (UserError, ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        param = getattr(exc, "param", None)
-        if param and msg.startswith(param):  # the library names its parameter, the user typed a flag
-            msg = "--" + param.replace("_", "-") + msg[len(param):]
-        print(f"silpose: error: {msg}", file=sys.stderr)
+    except (UserError, ValueError, OSError) as exc:
+        print(f"silpose: error: {_one_line(exc)}", file=sys.stderr)
         return 2
+    finally:
+        if in_main:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

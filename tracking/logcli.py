@@ -1,7 +1,10 @@
 """``silpose log info|frames|export|render|plot RUN.mcap``: look inside a run log.
 
 Every command reads the log with :mod:`silpose.tracking.log`, so each works on
-a truncated log too (``info`` says so and how many frames it recovered).
+a truncated or damaged log too: each warns on stderr (``info`` also says how
+many frames it recovered and which are missing), and each names a message that
+does not fit its schema (a foreign MCAP) in one line. No output replaces the
+log read, nor an existing file without ``--overwrite``.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import sys
 from typing import Iterable
 
 from silpose.errors import UserError
+from silpose.tracking.outputs import check_outputs
 
 __all__ = ["register"]
 
@@ -34,6 +38,11 @@ def cmd_info(args) -> int:
     print(f"{s['path']}: {s['frames']} frames{when}")
     if s["truncated"]:
         print(f"truncated: {s['problem']}; recovered {s['frames']} complete frames")
+    elif s["problem"]:
+        print(f"damaged: {s['problem']}; recovered {s['frames']} complete frames")
+    if s["missing_frames"]:
+        print(f"missing: {s['missing_frames']} frames, index " + ", ".join(
+            str(a) if a == b else f"{a}..{b}" for a, b in s["missing"]))
     print("channels:")
     for c in s["channels"]:
         print(f"  {c['topic']:<20} {c['schema']:<26} {c['messages']:>6}")
@@ -72,6 +81,9 @@ def cmd_frames(args) -> int:
 def cmd_export(args) -> int:
     from .log.export import export
 
+    if args.output:
+        check_outputs([args.output], [args.run], overwrite=args.overwrite)
+
     result = export(args.run, args.format, units=args.units,
                     name=os.path.basename(args.output) if args.output else None)
     if args.output:  # written only once the whole export is in hand
@@ -98,6 +110,7 @@ def cmd_render(args) -> int:
 
     from .log import log_summary, read_log
 
+    check_outputs([args.output], [args.run], overwrite=args.overwrite)
     s = log_summary(args.run)
     counts = {c["topic"]: c["messages"] for c in s["channels"]}
     n = counts.get("/overlay", 0)
@@ -137,6 +150,7 @@ def cmd_plot(args) -> int:
 
     from .log import read_log
 
+    check_outputs([args.output], [args.run], overwrite=args.overwrite)
     fits = [(f.time_s, f.fit) for f in read_log(args.run)]
     if not fits:
         raise UserError(f"{args.run} has no frames to plot")
@@ -199,8 +213,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--units", choices=("mm", "cm", "m"),
                    help="length unit of bvh (default cm) and trc (default mm)")
     q.add_argument("-o", "--output", metavar="FILE", help="output file; default standard output")
+    q.add_argument("--overwrite", action="store_true", help="replace the output if it exists")
     q = add("render", cmd_render, "an overlay video (mp4) from the /overlay images")
     q.add_argument("-o", "--output", default="overlay.mp4", metavar="FILE.mp4")
     q.add_argument("--fps", type=float, help="frame rate; default from the frame times")
+    q.add_argument("--overwrite", action="store_true", help="replace the output if it exists")
     q = add("plot", cmd_plot, "IoU, energies and timings over time, as an image")
     q.add_argument("-o", "--output", default="metrics.png", metavar="FILE.png")
+    q.add_argument("--overwrite", action="store_true", help="replace the output if it exists")

@@ -23,6 +23,7 @@ from silpose.engine.silhouette import SilhouetteExtractor
 from silpose.errors import UserError
 
 from .annotate import annotations, calibration, status_text
+from .outputs import check_outputs, inputs_of, paths_in
 from .log import Ellipsoid, FrameRecord, Joint, RunLog
 from .sources import Frame
 from .tracker import Step, Tracker, TrackerConfig
@@ -210,6 +211,15 @@ def _metadata(source, model: BodyModel, cameras: list, config: TrackerConfig, **
     }
 
 
+def _check_roi(roi, size) -> None:
+    """A box ``(x, y, w, h)`` of positive size that overlaps a ``size`` (width, height) frame."""
+    if len(roi) != 4 or roi[2] <= 0 or roi[3] <= 0:
+        raise UserError(f"roi must be x, y, w, h with w and h > 0, got {tuple(roi)}", param="roi")
+    x, y, w, h = roi
+    if x >= size[0] or y >= size[1] or x + w <= 0 or y + h <= 0:
+        raise UserError(f"roi {tuple(roi)} lies outside the {size[0]}x{size[1]} frame", param="roi")
+
+
 def open_run(source, *, frames: int | None = None, start: int = 0, init=None, camera=None, roi=None,
              background=None, config: TrackerConfig = TrackerConfig(),
              model: BodyModel | None = None) -> Run:
@@ -220,6 +230,8 @@ def open_run(source, *, frames: int | None = None, start: int = 0, init=None, ca
 
     if source is None or isinstance(source, (str, os.PathLike)):
         source = open_source(source, start=start, frames=frames)
+    if roi is not None:
+        _check_roi(roi, source.size)
     model = model or BodyModel.default()
     cameras = resolve_cameras(source, None if camera is None else
                               list(camera) if isinstance(camera, (list, tuple)) else [camera])
@@ -369,7 +381,8 @@ class Tally:
 # ----------------------------------------------------------------------------- the loop
 def track(source, output, *, frames: int | None = None, start: int = 0, init=None, camera=None,
           roi=None, background=None, images: bool = True, image_every: int = 1, progress: bool = True,
-          config: TrackerConfig = TrackerConfig(), model: BodyModel | None = None) -> Summary:
+          config: TrackerConfig = TrackerConfig(), model: BodyModel | None = None,
+          overwrite: bool = False) -> Summary:
     """Track the person in ``source`` and write every frame to the run log ``output``.
 
     Parameters
@@ -397,6 +410,8 @@ def track(source, output, *, frames: int | None = None, start: int = 0, init=Non
         Log the input, silhouette and overlay images (every k-th frame).
     progress
         Show a progress bar on stderr.
+    overwrite
+        Replace ``output`` if it exists (never an input: :func:`~.outputs.check_outputs`).
 
     Returns
     -------
@@ -412,6 +427,8 @@ def track(source, output, *, frames: int | None = None, start: int = 0, init=Non
 
     run = open_run(source, frames=frames, start=start, init=init, camera=camera, roi=roi,
                    background=background, config=config, model=model)
+    check_outputs([output], [*inputs_of(run.source), *paths_in(init, camera, background)],
+                  overwrite=overwrite)  # RunLog then takes the output's lock before emptying it
     tally = Tally()
     t0 = time.perf_counter()
     bar = tqdm(run.source, total=_length(run.source), unit="frame",

@@ -144,6 +144,11 @@ class VideoSource:
             while limit is None or i < limit:
                 ok, image = cap.read()
                 if not ok:
+                    if limit is not None and self._total is not None:  # the container promised more
+                        import warnings
+
+                        warnings.warn(f"video {self.name} claims {self._total} frames but ends after "
+                                      f"{start + i}: read {i} of the {limit} frames asked for", stacklevel=2)
                     return
                 yield Frame(start + i, (start + i) / self.fps, image)
                 i += 1

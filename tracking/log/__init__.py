@@ -14,11 +14,12 @@ message is stamped with the frame's time in the video and its index (the MCAP
 ``silpose``.
 """
 
-from .reader import LogMessage, LogReader, read_log
+from .reader import LogError, LogMessage, LogReader, LogWarning, read_log
 from .schema import (CHANNELS, FAILURE_STATUSES, FIT_SCHEMA, IMAGE_TOPICS, QUEUED_FRAMES, Ellipsoid,
                      FrameRecord, Joint, LogFrame)
 from .summary import log_summary
-from .writer import RunLog
+from .writer import LogWriteError, RunLog
 
 __all__ = ["CHANNELS", "FAILURE_STATUSES", "FIT_SCHEMA", "IMAGE_TOPICS", "QUEUED_FRAMES", "Ellipsoid",
-           "FrameRecord", "Joint", "LogFrame", "LogMessage", "LogReader", "RunLog", "log_summary", "read_log"]
+           "FrameRecord", "Joint", "LogError", "LogFrame", "LogMessage", "LogReader", "LogWarning",
+           "LogWriteError", "RunLog", "log_summary", "read_log"]

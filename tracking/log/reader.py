@@ -1,25 +1,45 @@
 """The run log's reader: frames back from a complete, truncated or damaged MCAP file.
 
-:func:`read_log` yields a :class:`~.schema.LogFrame` per frame. It reads the file
-sequentially in one pass (mcap's :class:`~mcap.stream_reader.StreamReader`),
-which needs no footer: on a truncated file it stops at the first incomplete
-chunk and keeps what came before it.
+:func:`read_log` yields a :class:`~.schema.LogFrame` per frame. It walks the
+file's records itself (:func:`~.scan.scan`), which needs no footer and skips
+what it cannot read: a truncated file gives every frame before the cut, a chunk
+that fails its CRC or its length costs its own frames only (the scan
+resynchronises on the next whole chunk), an exact copy of a chunk is read once.
+The frames lost are named by their indices (:attr:`LogReader.missing`): frames
+are logged in order, one ``/fit`` each, so a gap in the indices is a loss.
+Channel definitions come from the chunks (CRC-checked) and, for a chunk whose
+own definitions were lost, from the copies in the file's summary section.
+
+Every JSON message is checked against its channel's schema
+(:data:`~.schema.JSON_SCHEMAS`), so a foreign MCAP whose ``/fit`` has another
+shape is a :class:`LogError` naming what does not fit, never a ``KeyError``
+later. After a full pass over a truncated or damaged file the reader warns
+(:class:`LogWarning`), once, saying what it found.
 """
 
 from __future__ import annotations
 
 import json
+import mmap
 import os
-import struct
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
-import numpy as np
+from silpose.errors import UserError
 
-from .schema import IMAGE_TOPICS, LogFrame
+from .schema import CHANNELS, IMAGE_TOPICS, JSON_SCHEMAS, LogFrame
 
-__all__ = ["LogMessage", "LogReader", "read_log"]
+__all__ = ["LogError", "LogMessage", "LogReader", "LogWarning", "read_log"]
+
+
+class LogError(UserError, ValueError):
+    """A file that is not an MCAP run log, or holds a message that is not what a run log holds."""
+
+
+class LogWarning(UserWarning):
+    """A run log read in part: truncated, or with damaged stretches skipped."""
 
 
 @dataclass(frozen=True)
@@ -35,84 +55,204 @@ class LogMessage:
     data: bytes
 
 
-class LogReader:
-    """Sequential reader of a run log that tolerates a truncated or damaged tail.
+def _validators() -> dict:
+    from jsonschema import Draft202012Validator
 
-    After a full pass of :meth:`messages`, ``truncated`` tells whether the file
-    ended before its footer (or broke), and ``problem`` says how.
+    return {name: Draft202012Validator(schema) for name, schema in JSON_SCHEMAS.items()}
+
+
+_VALIDATORS: dict = {}
+
+
+class LogReader:
+    """Reader of a run log that tolerates truncation and damage.
+
+    After a full pass of :meth:`messages`: ``truncated`` (no intact footer),
+    ``damage`` (the :class:`~.scan.Damage` stretches skipped), ``missing`` (the
+    ``(first, last)`` frame indices absent), ``frames_seen`` and ``problem``
+    (what went wrong, in words, or ``None``).
     """
 
     def __init__(self, path: str | os.PathLike):
+        from .scan import MAGIC
+
         self.path = Path(path)
         if not self.path.is_file():
             raise FileNotFoundError(f"no such run log: {self.path}")
         with open(self.path, "rb") as fh:
-            if fh.read(8) != b"\x89MCAP0\r\n":
-                raise ValueError(f"{self.path} is not an MCAP file")
+            if fh.read(8) != MAGIC:
+                raise LogError(f"{self.path} is not an MCAP file")
         self.truncated: bool = False
-        self.problem: str | None = None
+        self.damage: list = []
+        self.missing: list[tuple[int, int]] = []
+        self.frames_seen = 0
+        self._size = 0
         self._schemas: dict[str, Any] = {}
         self._decoders: dict[str, Callable[[bytes], Any]] = {}
 
+    @property
+    def problem(self) -> str | None:
+        """What the last pass found wrong, in words (``None``: a complete, intact log)."""
+        parts = [f"{d.reason} at bytes {d.start}-{d.end}" for d in self.damage[:3]]
+        if len(self.damage) > 3:
+            parts.append(f"{len(self.damage) - 3} more damaged stretches")
+        if self.missing:
+            n = sum(b - a + 1 for a, b in self.missing)
+            parts.append(f"{n} frames missing ({', '.join(_span(a, b) for a, b in self.missing[:5])})")
+        if self.truncated and not (self.damage and self.damage[-1].end == self._size):
+            parts.append("the file ends before its footer")
+        return "; ".join(parts) or None
+
     def messages(self, topics: Sequence[str] | None = None) -> Iterator[LogMessage]:
         """Every message in file order (= frame order), optionally of these topics only."""
-        import zstandard
-        from mcap.exceptions import McapError
         from mcap.records import Channel, Footer, Message, Schema
-        from mcap.stream_reader import StreamReader
 
-        self.truncated, self.problem = True, "the file ends before its footer"
-        schemas: dict[int, Schema] = {}
-        channels: dict[int, Channel] = {}
-        size = self.path.stat().st_size
-        with open(self.path, "rb") as fh:
-            records = StreamReader(fh, validate_crcs=True).records
-            while True:
-                try:
-                    rec = next(records)
-                except StopIteration:
-                    break
-                except (McapError, ValueError, struct.error, zstandard.ZstdError) as exc:
-                    at_end = fh.tell() >= size
-                    self.problem = ("the file ends in the middle of a record" if at_end else
-                                    f"corrupt data before byte {fh.tell()}: {exc or type(exc).__name__}")
-                    break
-                if isinstance(rec, Schema):
-                    schemas[rec.id] = self._schemas[rec.name] = rec
-                elif isinstance(rec, Channel):
-                    channels[rec.id] = rec
-                elif isinstance(rec, Footer):
-                    self.truncated, self.problem = False, None
-                elif isinstance(rec, Message):
-                    ch = channels.get(rec.channel_id)
-                    if ch is None or (topics is not None and ch.topic not in topics):
-                        continue
-                    sc = schemas.get(ch.schema_id)
-                    yield LogMessage(ch.topic, sc.name if sc else "", sc.encoding if sc else "",
-                                     ch.message_encoding, rec.sequence, rec.log_time, rec.data)
+        from .scan import CHUNK, MAGIC, Damage, scan
+
+        self.truncated, self.damage, self.missing, self.frames_seen = True, [], [], 0
+        with open(self.path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+            self._size = len(buf)
+            spare = _definitions(buf)  # the summary's copies, for chunks whose own were lost
+            chunked = spare.pop("chunked")
+            schemas: dict[int, Schema] = {}
+            channels: dict[int, Channel] = {}
+            expected, last = None, None  # the first frame's index, from /config; the last /fit's
+            for item in scan(buf):
+                if isinstance(item, Damage):
+                    self.damage.append(item)
+                    continue
+                inside = item.opcode == CHUNK
+                for rec in item.records:
+                    if isinstance(rec, Schema) and inside:
+                        schemas.setdefault(rec.id, rec)
+                    elif isinstance(rec, Channel) and inside:
+                        channels.setdefault(rec.id, rec)
+                    elif isinstance(rec, Footer):
+                        self.truncated = bytes(buf[item.end:]) != MAGIC
+                    elif isinstance(rec, Message):
+                        if chunked and not inside:  # a damaged record that reads as a message
+                            self.damage.append(Damage(item.start, item.end, "a message outside any chunk"))
+                            continue
+                        ch = channels.get(rec.channel_id) or spare["channels"].get(rec.channel_id)
+                        if ch is None:
+                            continue
+                        if ch.topic == "/config" and last is None:
+                            expected = _first_index(rec.data)
+                        elif last is not None and rec.sequence <= last:
+                            continue  # a frame ends with its /fit: this is a stray copy
+                        if ch.topic == "/fit":
+                            start = expected if last is None else last + 1
+                            if start is not None and rec.sequence > start:
+                                self.missing.append((start, rec.sequence - 1))
+                            last = rec.sequence
+                            self.frames_seen += 1
+                        if topics is not None and ch.topic not in topics:
+                            continue
+                        sc = schemas.get(ch.schema_id) or spare["schemas"].get(ch.schema_id)
+                        if sc is not None:
+                            self._schemas.setdefault(sc.name, sc)
+                        yield LogMessage(ch.topic, sc.name if sc else "", sc.encoding if sc else "",
+                                         ch.message_encoding, rec.sequence, rec.log_time, rec.data)
+        if self.problem:
+            warnings.warn(LogWarning(f"{self.path} is {'truncated' if self.truncated else 'damaged'}: "
+                                     f"{self.problem}; read {self.frames_seen} frames"))
 
     def decode(self, msg: LogMessage) -> Any:
-        """The content of a message from :meth:`messages`: a dict for JSON, a protobuf
-        message (decoded with the file's own schema) for protobuf."""
+        """The content of a message from :meth:`messages`: a dict for JSON (checked against
+        its channel's schema), a protobuf message (decoded with the file's own schema).
+
+        Raises
+        ------
+        LogError
+            A message that is not what its channel holds in a run log, named.
+        """
+        spec = CHANNELS.get(msg.topic)
+        where = f"{self.path}: {msg.topic} message of frame {msg.sequence}"
+        if spec is not None and spec.encoding != msg.message_encoding:
+            raise LogError(f"{where} is {msg.message_encoding or 'unencoded'}, not {spec.encoding}: "
+                           f"not a silpose run log?")
         if msg.message_encoding == "json":
-            return json.loads(msg.data)
+            try:
+                value = json.loads(msg.data)
+            except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+                raise LogError(f"{where} is not JSON ({exc})") from None
+            if spec is not None:
+                _check_json(value, spec.schema, msg, where)
+            return value
         if msg.message_encoding != "protobuf":
-            raise ValueError(f"{msg.topic}: cannot decode message encoding {msg.message_encoding!r}")
+            raise LogError(f"{msg.topic}: cannot decode message encoding {msg.message_encoding!r}")
         if msg.schema not in self._decoders:
             from mcap_protobuf.decoder import DecoderFactory
 
-            self._decoders[msg.schema] = DecoderFactory().decoder_for(
-                "protobuf", self._schemas[msg.schema])
-        return self._decoders[msg.schema](msg.data)
+            if msg.schema not in self._schemas:
+                raise LogError(f"{where} has no protobuf schema in the file")
+            self._decoders[msg.schema] = DecoderFactory().decoder_for("protobuf", self._schemas[msg.schema])
+        try:
+            return self._decoders[msg.schema](msg.data)
+        except Exception as exc:  # protobuf's DecodeError, or a schema that is not one
+            raise LogError(f"{where} does not decode as {msg.schema} ({type(exc).__name__})") from None
+
+
+def _span(a: int, b: int) -> str:
+    return str(a) if a == b else f"{a}-{b}"
+
+
+def _first_index(config: bytes) -> int | None:
+    """The first frame's index as a run's ``/config`` records it (``run.start``), if it does."""
+    try:
+        start = json.loads(config).get("run", {}).get("start")
+    except (ValueError, AttributeError):
+        return None
+    return start if isinstance(start, int) and start >= 0 else None
+
+
+def _definitions(buf) -> dict:
+    """The schemas and channels outside any chunk (the summary section's copies), and
+    whether the file has chunks at all; one fast pass that opens no chunk."""
+    from mcap.records import Channel, Schema
+
+    from .scan import CHUNK, Record, scan
+
+    out: dict = {"schemas": {}, "channels": {}, "chunked": False}
+    for item in scan(buf, open_chunks=False):
+        if isinstance(item, Record):
+            out["chunked"] |= item.opcode == CHUNK
+            for rec in item.records:
+                if isinstance(rec, (Schema, Channel)):
+                    out["schemas" if isinstance(rec, Schema) else "channels"].setdefault(rec.id, rec)
+    return out
+
+
+def _check_json(value, schema: str, msg: LogMessage, where: str) -> None:
+    """Refuse a JSON message that does not fit its channel's schema (and, for ``/fit``,
+    an ``index`` that is not the message's sequence, or names and values of other lengths)."""
+    if schema not in JSON_SCHEMAS:
+        return
+    if not _VALIDATORS:
+        _VALIDATORS.update(_validators())
+    if isinstance(value, dict):  # run logs write null for a value they lack (a frame without a fit)
+        required = JSON_SCHEMAS[schema].get("required", ())
+        value = {k: v for k, v in value.items() if v is not None or k in required}
+    error = next(iter(_VALIDATORS[schema].iter_errors(value)), None)
+    if error is not None:
+        at = "/".join(map(str, error.absolute_path))
+        raise LogError(f"{where} does not fit {schema}: {f'{at}: ' if at else ''}{error.message}"[:300])
+    if msg.topic == "/fit":
+        if value["index"] != msg.sequence:
+            raise LogError(f"{where} does not fit {schema}: index is {value['index']}")
+        if len(value["param_names"]) != len(value["params"]):
+            raise LogError(f"{where} does not fit {schema}: {len(value['param_names'])} param_names "
+                           f"for {len(value['params'])} params")
 
 
 def _decode_image(data: bytes, mask: bool = False) -> np.ndarray:
     import cv2
+    import numpy as np
 
     flag = cv2.IMREAD_GRAYSCALE if mask else cv2.IMREAD_COLOR
     img = cv2.imdecode(np.frombuffer(data, np.uint8), flag)
     if img is None:
-        raise ValueError("an image in the log does not decode")
+        raise LogError("an image in the log does not decode")
     return img > 127 if mask else img
 
 
@@ -122,7 +262,7 @@ def read_log(path: str | os.PathLike, *, images: bool | Iterable[str] = False) -
     Parameters
     ----------
     path
-        A ``.mcap`` file written by :class:`RunLog`, complete or truncated.
+        A ``.mcap`` file written by :class:`RunLog`, complete, truncated or damaged.
     images
         Also decode ``/camera/image``, ``/silhouette`` (bool mask) and
         ``/overlay`` where the frame has them (``True``), or only those named
@@ -131,8 +271,15 @@ def read_log(path: str | os.PathLike, *, images: bool | Iterable[str] = False) -
     Notes
     -----
     A frame is yielded when its ``/fit`` message (the last of each frame) is
-    read, so a truncated file yields every frame it holds completely. The path
-    and ``images`` are checked on the call, before the first frame is asked for.
+    read, so a truncated file yields every frame it holds completely; a frame
+    whose ``/fit`` survived a lost chunk comes with what else of it survived.
+    The path and ``images`` are checked on the call, before the first frame is
+    asked for. A truncated or damaged file warns (:class:`LogWarning`) at the end.
+
+    Raises
+    ------
+    LogError
+        Not an MCAP file, or a message that does not fit its channel's schema.
     """
     reader = LogReader(path)
     wanted = set(IMAGE_TOPICS) if images is True else set(images or ())

@@ -22,7 +22,10 @@ def log_summary(path: str | os.PathLike) -> dict:
 
     Returns a dict with ``path``, ``frames`` (complete frames in the file),
     ``first_index``/``last_index``, ``time_span_s`` ``[first, last]``,
-    ``truncated`` and ``problem``, ``channels`` (``topic``, ``schema``,
+    ``truncated`` (no intact footer), ``damage`` (the stretches skipped: ``start``,
+    ``end``, ``reason``), ``missing`` (``[first, last]`` index ranges of the frames
+    lost), ``missing_frames`` (their number) and ``problem`` (all that, in words, or
+    ``None``), ``channels`` (``topic``, ``schema``,
     ``schema_encoding``, ``message_encoding``, ``messages``), ``config`` (the
     ``/config`` message) and ``stats``: ``mean_iou``, ``mean_energy``,
     ``mean_iterations``, ``failures`` (status in :data:`FAILURE_STATUSES`),
@@ -57,6 +60,9 @@ def log_summary(path: str | os.PathLike) -> dict:
         "last_index": fits[-1]["index"] if fits else None,
         "time_span_s": [times[0], times[-1]] if times else None,
         "truncated": reader.truncated,
+        "damage": [{"start": d.start, "end": d.end, "reason": d.reason} for d in reader.damage],
+        "missing": [list(m) for m in reader.missing],
+        "missing_frames": sum(b - a + 1 for a, b in reader.missing),
         "problem": reader.problem,
         "channels": sorted(channels.values(), key=lambda c: c["topic"]),
         "config": config,

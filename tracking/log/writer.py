@@ -14,12 +14,20 @@ from typing import Callable
 
 import numpy as np
 
+from silpose.errors import UserError
+
+from ..outputs import lock_output
 from .encode import (annotations_message, calibration_message, image_message, scene_message,
                      transforms_message)
 from .schema import (CHANNELS, FIT_SCHEMA, IMAGE_TOPICS, JSON_SCHEMAS, QUEUED_FRAMES, ChannelSpec,
                      FrameRecord, protobuf_classes)
 
-__all__ = ["RunLog"]
+__all__ = ["LogWriteError", "RunLog"]
+
+
+class LogWriteError(UserError, RuntimeError):
+    """The file system refused the run log (no space left, a file-size limit, an I/O
+    error): a one-line :class:`UserError` that says how many frames the file holds."""
 
 
 def _check_record(rec: FrameRecord) -> None:
@@ -70,7 +78,8 @@ class RunLog:
     Parameters
     ----------
     path
-        Output ``.mcap`` file (overwritten).
+        Output ``.mcap`` file, emptied and written in place (under an exclusive lock:
+        see *What is refused*).
     metadata
         Configuration, camera, model: a JSON-serialisable dict. ``versions`` of
         the installed packages is added unless given.
@@ -105,7 +114,17 @@ class RunLog:
     arrays must not be changed after the call. An error on the writer thread (disk
     full, an image that does not encode) stops it: the frames after it are dropped,
     and the next ``write_frame``, ``flush`` or ``close`` raises a ``RuntimeError``
-    whose cause is that error.
+    whose cause is that error: a :class:`LogWriteError` (also a one-line
+    ``UserError``) when the file system refused the write.
+
+    What is refused
+    ---------------
+    The file is opened under an exclusive advisory lock
+    (:func:`~silpose.tracking.outputs.lock_output`), taken before it is emptied
+    and held until it is closed: a second ``RunLog`` on the same file, in any
+    process, is refused with a ``UserError`` and the first one's file is left
+    as it is. Whether an existing file may be replaced at all is the caller's
+    decision (:func:`~silpose.tracking.outputs.check_outputs`, ``--overwrite``).
 
     What a crash leaves
     -------------------
@@ -126,7 +145,14 @@ class RunLog:
       are lost: those the writer thread took since (at most ``flush_every``) and
       those still queued (at most :data:`QUEUED_FRAMES`);
     * with ``fsync=True`` each flush also reaches the disk, so the same holds after
-      a power loss; without it, the flushed data is in the OS page cache only.
+      a power loss; without it, the flushed data is in the OS page cache only;
+    * SIGTERM is Ctrl-C for the ``silpose`` command line, so ``timeout``, ``kill``
+      and service managers leave a finished file too;
+    * when the disk fills up or a file-size limit is reached, the writer stops at
+      the failed write (a :class:`LogWriteError`): the frames of every chunk
+      finished before it are readable, as after a SIGKILL;
+    * a chunk damaged later (a flipped bit, a bad sector) costs its own frames only:
+      the reader skips it and resynchronises on the next one.
     """
 
     def __init__(self, path: str | os.PathLike, *, metadata: dict, images: bool = True,
@@ -152,16 +178,21 @@ class RunLog:
         self.frames_written = 0  # handed to write_frame (caller's thread)
         self.frames_flushed = 0  # flushed to the file (writer thread)
         self._frames_done = 0  # written by the writer thread
-        self._file = open(path, "wb")
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=kinds[compression])
-        self._writer.start(profile="", library=f"silpose/{self.metadata['versions'].get('silpose', '?')} "
-                                               f"{LIBRARY_IDENTIFIER}")
-        self._channels: dict[str, int] = {}
-        self._protobuf = protobuf_classes()
-        self._writer.add_metadata("silpose", {
-            k: v if isinstance(v, str) else json.dumps(v) for k, v in self.metadata.items()})
-        self._write("/config", 0, 0, text.encode())
-        self._flush()  # a crash from here on leaves a readable file, with its config
+        self.path = os.fspath(path)
+        self._file = lock_output(path)
+        try:
+            self._writer = Writer(self._file, chunk_size=chunk_size, compression=kinds[compression])
+            self._writer.start(profile="", library=f"silpose/{self.metadata['versions'].get('silpose', '?')} "
+                                                   f"{LIBRARY_IDENTIFIER}")
+            self._channels: dict[str, int] = {}
+            self._protobuf = protobuf_classes()
+            self._writer.add_metadata("silpose", {
+                k: v if isinstance(v, str) else json.dumps(v) for k, v in self.metadata.items()})
+            self._write("/config", 0, 0, text.encode())
+            self._flush()  # a crash from here on leaves a readable file, with its config
+        except OSError as exc:
+            self._file.close()
+            raise self._write_error(exc) from exc
         self._finished = False
         self._error: BaseException | None = None
         self._error_raised = False
@@ -229,7 +260,13 @@ class RunLog:
         """Raise, in the caller's thread, the error that stopped the writer thread."""
         if self._error is not None:
             self._error_raised = True
+            if isinstance(self._error, OSError):
+                raise self._write_error(self._error) from self._error
             raise RuntimeError(f"writing the run log failed: {self._error!r}") from self._error
+
+    def _write_error(self, exc: OSError) -> LogWriteError:
+        return LogWriteError(f"cannot write the run log {self.path}: {exc.strerror or exc}; "
+                             f"it holds the first {self.frames_flushed} frames", param="output")
 
     # -- the writer thread
     def _run(self) -> None:
