@@ -41,6 +41,9 @@ class FitResult:
     history: list = field(default_factory=list)
     timings: dict = field(default_factory=dict)
     masks: list | None = None   # the model's silhouette in each view at ``params``
+    hessian: np.ndarray | None = None   # Gauss–Newton H over the estimated parameters at ``params``
+    hypotheses: int = 1         # starts fitted to reach this result (search_frame: all it tried)
+    runner_up: list = field(default_factory=list)   # search_frame: the next best energies found
 
 
 def _views(camera, silhouette):
@@ -178,7 +181,7 @@ def fit_batch(model: BodyModel, camera, silhouette, inits, terms=("area", "attra
         results.append(FitResult(energy.full(res.x, m), res.energy, dict(res.evaluation.terms), res.iterations,
                                  res.converged, res.status, res.lam, score, res.history,
                                  {**timings, "evaluations": len(res.history) + 1} if len(runs) == 1 else timings,
-                                 masks))
+                                 masks, res.evaluation.hessian))
     return results
 
 

@@ -1,0 +1,189 @@
+"""``search_frame``: a fit that looks beyond its local basin (covariance-scaled sampling and kinematic flips).
+
+A local fit (:func:`~silpose.engine.fit.fit_frame`) stops in the minimum of
+its basin. Following Sminchisescu & Triggs, the search samples new starts
+around that minimum along its inflated uncertainty: the inverse of the
+Gauss–Newton Hessian H of the energy at the optimum, scaled several times,
+so that samples go far along the directions the silhouette hardly
+constrains (limbs turning in depth) and little along those it pins down.
+To these it adds the discrete ambiguities of one view: each limb mirrored in
+depth about its joint's camera ray (its end on the same ray, at the limb's
+length from the joint), which a silhouette cannot tell apart. All
+hypotheses are refined together by :func:`~silpose.engine.fit.fit_batch`; the
+best by energy seeds the next round.
+
+References
+----------
+C. Sminchisescu and B. Triggs, "Covariance Scaled Sampling for Monocular 3D
+Body Tracking", CVPR 2001.
+C. Sminchisescu and B. Triggs, "Kinematic Jump Processes for Monocular 3D
+Human Tracking", CVPR 2003.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+
+import numpy as np
+
+from .body import BodyModel
+from .fit import FitResult, _observation, _views, fit_batch
+
+#: Default inflation of the standard deviations sqrt(diag H⁻¹)-like of the samples.
+SCALE = 8.0
+#: No sample moves an angle by more than this (radians) or the root by more than :data:`MAX_SHIFT` (metres).
+MAX_TURN = 0.6
+MAX_SHIFT = 0.15
+
+
+def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int = 64, rounds: int = 3,
+                 scale: float = SCALE, flips: bool = True, screen_iterations: int = 3, keep: int | None = None,
+                 refine_iterations: int = 15, seed=0, **options) -> FitResult:
+    """Fit from ``init``, then search around the optimum with ``hypotheses`` starts per round.
+
+    Parameters
+    ----------
+    model, camera, silhouette, init
+        As :func:`~silpose.engine.fit.fit_frame`.
+    hypotheses : int
+        Starts per round: the kinematic flips of the current best (one per
+        limb whose flip moves its end by more than 2 cm), the rest drawn from
+        N(x*, scale² H⁻¹). All are fitted together for ``screen_iterations``
+        (one :func:`~silpose.engine.fit.fit_batch`); the ``keep`` lowest
+        (default ``hypotheses // 8``, at least 4) go on for ``refine_iterations``
+        (a second one).
+    rounds : int
+        Rounds of sampling and refinement; a round that finds nothing better
+        than the best so far ends the search.
+    scale : float
+        Inflation of the sampling standard deviations (steps capped at
+        :data:`MAX_TURN` radians per angle and :data:`MAX_SHIFT` m for the root).
+    flips : bool
+        Include the kinematic flips (about the first camera's rays).
+    screen_iterations, keep, refine_iterations : int
+        The two stages of each round's refinement (see ``hypotheses``).
+    seed
+        Seed of the samples (the search is deterministic for a given seed).
+    **options
+        Passed to :func:`~silpose.engine.fit.fit_frame` and
+        :func:`~silpose.engine.fit.fit_batch` (terms, priors, tolerances...).
+
+    Returns
+    -------
+    FitResult
+        The lowest-energy result found, with ``hypotheses`` the number of
+        starts fitted (the first fit included) and ``runner_up`` the next
+        lowest energies of other minima found (up to 5, ascending).
+        ``timings["total_ms"]`` is the whole search's.
+
+    Examples
+    --------
+    >>> from silpose.engine import BodyModel, Camera, render_silhouette, search_frame
+    >>> model = BodyModel.default(rings=6, segments=8)
+    >>> camera = Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=64, height=48)
+    >>> sil = render_silhouette(model, model.pose(l_elbow=0.6), camera)
+    >>> res = search_frame(model, camera, sil, model.pose(), hypotheses=4, rounds=1, screen_iterations=1,
+    ...                    refine_iterations=2, max_iterations=3)
+    >>> res.hypotheses, len(res.runner_up) <= 5
+    (5, True)
+    """
+    t_start = time.perf_counter()
+    if hypotheses < 1 or rounds < 0:
+        raise ValueError(f"hypotheses must be >= 1 and rounds >= 0, got {hypotheses} and {rounds}")
+    cams, sils = _views(camera, silhouette)
+    observations = [_observation(c, s) for c, s in zip(cams, sils)]
+    rng = np.random.default_rng(seed)
+    best = fit_batch(model, cams, observations, [init], **options)[0]
+    tried, found = 1, [best]
+    for _ in range(rounds if np.isfinite(best.energy) else 0):
+        starts = kinematic_flips(model, best.params, cams[0].center)[:hypotheses] if flips else []
+        starts += covariance_samples(model, best, hypotheses - len(starts), scale, rng, options.get("columns"))
+        screened = fit_batch(model, cams, observations, starts, **{**options, "max_iterations": screen_iterations})
+        screened.sort(key=lambda r: r.energy)
+        best_starts = [r.params for r in screened[:keep or max(4, hypotheses // 8)]]
+        results = fit_batch(model, cams, observations, best_starts,
+                            **{**options, "max_iterations": refine_iterations})
+        tried += len(starts)
+        found += results + screened
+        better = min(results, key=lambda r: r.energy)
+        if not better.energy < best.energy:
+            break
+        best = better
+    energies = np.unique([r.energy for r in found if np.isfinite(r.energy)])
+    runner_up = [float(e) for e in energies[energies > best.energy * (1 + 1e-9)][:5]]
+    best.hypotheses, best.runner_up = tried, runner_up
+    best.timings = {**best.timings, "total_ms": 1e3 * (time.perf_counter() - t_start)}
+    return best
+
+
+def covariance_samples(model: BodyModel, result: FitResult, n: int, scale: float, rng, columns=None) -> list:
+    """``n`` starts x* + δ, δ ~ N(0, scale² H⁻¹) over the estimated parameters, capped and clipped.
+
+    H is the fit's Gauss–Newton Hessian (:attr:`FitResult.hessian`); its
+    eigenvalues are floored at 1e-6 of the largest so that directions the
+    energy does not see still get a finite (capped) spread.
+    """
+    if n <= 0:
+        return []
+    cols = np.flatnonzero(model.estimated) if columns is None else np.asarray(columns, dtype=int)
+    H = result.hessian
+    eig, V = np.linalg.eigh(0.5 * (H + H.T))
+    eig = np.maximum(eig, 1e-6 * max(eig.max(initial=0.0), 1e-12))
+    delta = (rng.standard_normal((n, cols.size)) * (scale / np.sqrt(eig))) @ V.T
+    cap = np.where(cols < 3, MAX_SHIFT, MAX_TURN)
+    lo, hi = model.limits
+    out = []
+    for d in np.clip(delta, -cap, cap):
+        x = result.params.copy()
+        x[cols] = np.clip(x[cols] + d, lo[cols], hi[cols])
+        out.append(x)
+    return out
+
+
+def limbs(model: BodyModel) -> list[tuple[int, int]]:
+    """(part, child part) of every part that turns about a joint of two or more angles and has a
+    child: the child's joint is the limb's end (upper arms, thighs, spine, neck)."""
+    out = []
+    for i, part in enumerate(model.parts):
+        children = [j for j, p in enumerate(model.parts) if p.parent == part.name]
+        if part.parent is not None and len(part.dofs) >= 2 and children:
+            out.append((i, children[0]))
+    return out
+
+
+def kinematic_flips(model: BodyModel, params, center, *, min_move: float = 0.02, pairs: bool = True) -> list:
+    """Each limb of :func:`limbs` mirrored in depth: its end moved to the other point of its camera ray
+    at the limb's length from the joint, the joint's angles solved for it (a few Gauss–Newton steps,
+    within the limits); flips that move the end by less than ``min_move`` metres are left out.
+    With ``pairs``, every two of these flips together follow the single ones."""
+    x0 = np.asarray(params, dtype=np.float64)
+    lo, hi = model.limits
+    kin = model.kinematics(x0)
+    c = np.asarray(center, dtype=np.float64)
+    single = []                        # (the joint's angle indices, their flipped values)
+    for part, child in limbs(model):
+        o, p = kin.origin[part], kin.origin[child]
+        u = (p - c) / np.linalg.norm(p - c)
+        t = np.linalg.norm(p - c)
+        other = c + (-2.0 * u @ (c - o) - t) * u        # the ray's second point at |p' − o| = |p − o|
+        if np.linalg.norm(other - p) < min_move:
+            continue
+        cols = np.array([model.index[d.name] for d in model.parts[part].dofs])
+        x = x0.copy()
+        for _ in range(6):
+            k = model.kinematics(x)
+            r = k.origin[child] - other
+            J = model.point_jacobians(k, k.origin[child][None], [child], cols)[0]
+            x[cols] = np.clip(x[cols] - np.linalg.lstsq(J, r, rcond=None)[0], lo[cols], hi[cols])
+        single.append((cols, x[cols]))
+    combos = [(i,) for i in range(len(single))]
+    if pairs:
+        combos += list(itertools.combinations(range(len(single)), 2))
+    out = []
+    for combo in combos:
+        x = x0.copy()
+        for i in combo:
+            x[single[i][0]] = single[i][1]
+        out.append(x)
+    return out

@@ -1,0 +1,69 @@
+"""search_frame: covariance-scaled samples and kinematic flips around a fit, refined in batches."""
+
+import numpy as np
+import pytest
+
+from silpose.engine import BodyModel, Camera, fit_frame, render_silhouette, search_frame
+from silpose.engine.search import covariance_samples, kinematic_flips, limbs
+
+
+@pytest.fixture(scope="module")
+def model():
+    return BodyModel.default(8, 12)
+
+
+@pytest.fixture(scope="module")
+def camera():
+    return Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=240, height=180)
+
+
+def test_a_flipped_limb_keeps_its_image_and_length(model, camera):
+    x = model.pose(l_shoulder_x=0.9, r_hip_x=0.7, l_hip_x=0.2, lumbar_x=0.3, r_shoulder_z=1.2)
+    kin = model.kinematics(x)
+    flips = kinematic_flips(model, x, camera.center, pairs=False)
+    moved = 0
+    for y in flips:
+        k = model.kinematics(y)
+        changed = [(p, c) for p, c in limbs(model) if not np.allclose(k.origin[c], kin.origin[c], atol=1e-9)]
+        assert len(changed) >= 1
+        part, child = changed[0]
+        # the end stays on its camera ray (the same pixel) and at the limb's length from the joint
+        before, after = camera.project(np.stack([kin.origin[child], k.origin[child]])).xy
+        if np.linalg.norm(after - before) < 0.5:
+            moved += 1
+            assert np.linalg.norm(k.origin[child] - k.origin[part]) == pytest.approx(
+                np.linalg.norm(kin.origin[child] - kin.origin[part]), abs=1e-6)
+            assert np.linalg.norm(k.origin[child] - kin.origin[child]) > 0.02
+        lo, hi = model.limits
+        assert np.all(y >= lo) and np.all(y <= hi)
+    assert moved >= 2          # the raised arm and leg flip within their limits
+    assert len(kinematic_flips(model, x, camera.center)) == len(flips) * (len(flips) + 1) // 2
+
+
+def test_covariance_samples_follow_the_inverse_hessian(model, camera):
+    truth = model.pose(l_elbow=0.8, r_knee=0.5)
+    res = fit_frame(model, camera, render_silhouette(model, truth, camera), truth, max_iterations=2)
+    rng = np.random.default_rng(0)
+    samples = np.array(covariance_samples(model, res, 400, 1e-3, rng))
+    cols = np.flatnonzero(model.estimated)
+    d = samples[:, cols] - res.params[cols]
+    # at a small scale (a few degrees at most) nothing is capped or clipped: the spread is scale² H⁻¹
+    eig, V = np.linalg.eigh(res.hessian)
+    stiff = V[:, -1]                               # the best-determined direction moves least
+    loose = V[:, np.argmax(eig > 1e-6 * eig.max())]
+    assert np.std(d @ stiff) < np.std(d @ loose)
+    assert np.std(d @ stiff) == pytest.approx(1e-3 / np.sqrt(eig[-1]), rel=0.2)
+
+
+def test_search_finds_no_worse_than_the_fit_and_counts_its_hypotheses(model, camera):
+    truth = model.pose(l_shoulder_x=0.8, l_elbow=0.6, r_hip_x=0.4, root_ry=0.2)
+    sil = render_silhouette(model, truth, camera)
+    init = model.pose(root_ry=0.2)
+    opts = dict(terms=("area", "attraction", "explanation"), max_iterations=10)
+    alone = fit_frame(model, camera, sil, init, **opts)
+    res = search_frame(model, camera, sil, init, hypotheses=8, rounds=2, refine_iterations=6, **opts)
+    assert res.energy <= alone.energy
+    assert res.hypotheses in (1 + 8, 1 + 16)
+    assert res.runner_up == sorted(res.runner_up) and all(e > res.energy for e in res.runner_up)
+    with pytest.raises(ValueError, match="hypotheses"):
+        search_frame(model, camera, sil, init, hypotheses=0)
