@@ -111,6 +111,16 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
     FitResult
         ``status`` says why it stopped, or what was wrong with the frame (an
         empty silhouette gives ``converged=False`` and the start unchanged).
+
+    Examples
+    --------
+    >>> from silpose.engine import BodyModel, Camera, fit_frame, render_silhouette
+    >>> model = BodyModel.default(rings=6, segments=8)
+    >>> camera = Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=64, height=48)
+    >>> silhouette = render_silhouette(model, model.pose(l_elbow=0.6), camera)
+    >>> res = fit_frame(model, camera, silhouette, model.pose(l_elbow=0.4), max_iterations=3)
+    >>> res.iterations <= 3, res.energy <= res.history[0]["energy"]
+    (True, True)
     """
     forward = None if callback is None else (lambda member, x, record: callback(x, record))
     return fit_batch(model, camera, silhouette, [init], terms, sigma=sigma, columns=columns,

@@ -37,12 +37,32 @@ def rasterize_model(model: BodyModel, params, camera: Camera) -> Raster:
 
 
 def render_silhouette(model: BodyModel, params, camera: Camera) -> np.ndarray:
-    """bool (H, W): the pixels the model covers in ``camera``."""
+    """bool (H, W): the pixels the model covers in ``camera``.
+
+    Examples
+    --------
+    >>> from silpose.engine import BodyModel, Camera, render_silhouette
+    >>> model = BodyModel.default(rings=6, segments=8)
+    >>> camera = Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=32, height=24)
+    >>> mask = render_silhouette(model, model.rest_pose(), camera)
+    >>> mask.shape, bool(mask[12, 16]), bool(mask[0, 0])
+    ((24, 32), True, False)
+    """
     return rasterize_model(model, params, camera).mask
 
 
 def draw_model(model: BodyModel, params, camera: Camera, background=None) -> np.ndarray:
-    """A flat-shaded BGR rendering (Lambert, light from the camera), over ``background`` or grey."""
+    """A flat-shaded BGR rendering (Lambert, light from the camera), over ``background`` or grey.
+
+    Examples
+    --------
+    >>> from silpose.engine import BodyModel, Camera, draw_model
+    >>> model = BodyModel.default(rings=6, segments=8)
+    >>> camera = Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=32, height=24)
+    >>> image = draw_model(model, model.rest_pose(), camera)
+    >>> image.shape, image.dtype.name, image[0, 0].tolist()
+    ((24, 32, 3), 'uint8', [235, 235, 235])
+    """
     x = model.check(params)
     verts = model.mesh(x).vertices
     raster = rasterize_model(model, x, camera)

@@ -317,6 +317,14 @@ def distance_transform(mask: np.ndarray, *, max_distance: float | None = None) -
     -----
     Matches ``scipy.ndimage.distance_transform_edt(~mask)`` to a mean error of
     well under 0.3 px (module notes; ``tests/kernels/test_fmm.py``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> mask = np.zeros((3, 5), bool)
+    >>> mask[1, 0] = True
+    >>> distance_transform(mask)[1].round(2)
+    array([0., 1., 2., 3., 4.], dtype=float32)
     """
     if max_distance is not None and not max_distance >= 0:
         raise ValueError(f"max_distance must be >= 0 (or None), got {max_distance}")

@@ -128,6 +128,16 @@ def sample_field(field, points, *, hessian: bool = True):
     that expression (its gradient is not continuous across the border).
 
     One Taichi thread per point.
+
+    Examples
+    --------
+    The interpolant reproduces a linear ramp, its slope and its zero curvature:
+
+    >>> import numpy as np
+    >>> field = np.tile(np.arange(6, dtype=np.float32), (4, 1))     # f(x, y) = x
+    >>> value, grad, hess = sample_field(field, [[2.5, 1.5]])
+    >>> value, grad, hess.ravel()
+    (array([2.5]), array([[1., 0.]]), array([0., 0., 0., 0.]))
     """
     field = np.asarray(field)
     if field.ndim != 2 or field.size == 0:
