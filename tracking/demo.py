@@ -30,9 +30,11 @@ import numpy as np
 from silpose.engine import BodyModel, Camera, draw_model
 from silpose.data import another_body
 
+from silpose.errors import UserError
+
 from .sources import Frame, _Range
 
-__all__ = ["DEMO_FPS", "DEMO_FRAMES", "DemoSource", "demo_camera", "sensor"]
+__all__ = ["DEMO_FPS", "DEMO_FRAMES", "DemoSource", "demo_camera", "demo_cameras", "sensor"]
 
 #: Frame rate of the demo, frames per second.
 DEMO_FPS = 25.0
@@ -52,6 +54,29 @@ _FLICKER = 0.02                    # relative amplitude of the illumination flic
 def demo_camera(width: int = 640, height: int = 480) -> Camera:
     """The demo's camera: 1.1 m high, 5 m in front of the origin, 50° vertical field of view."""
     return Camera.look_at((0.0, 1.1, 5.0), (0.0, 0.9, 0.0), width=width, height=height, fov_y_deg=50)
+
+
+def demo_cameras(views: int, width: int = 640, height: int = 480) -> list[Camera]:
+    """``views`` calibrated cameras around the walker's path: the first is
+    :func:`demo_camera`, the others stand at equal angles on the circle its eye
+    makes about the path's centre, at the same height, looking as it does.
+
+    Examples
+    --------
+    >>> cams = demo_cameras(4)
+    >>> [tuple(round(float(v), 1) for v in c.center) for c in cams]
+    [(0.0, 1.1, 5.0), (5.3, 1.1, -0.3), (0.0, 1.1, -5.6), (-5.3, 1.1, -0.3)]
+    """
+    first = demo_camera(width, height)
+    centre = np.array([0.0, 0.0, _PATH_CENTRE_Z])
+    eye, target = first.center, np.array([0.0, 0.9, 0.0])
+    cams = [first]
+    for k in range(1, views):
+        a = 2 * math.pi * k / views
+        turn = np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
+        cams.append(Camera.look_at(centre + turn @ (eye - centre), centre + turn @ (target - centre),
+                                   width=width, height=height, fov_y_deg=50))
+    return cams
 
 
 def _gait(model: BodyModel, rest: np.ndarray, t: float) -> np.ndarray:
@@ -95,7 +120,11 @@ def _value_noise(rng: np.random.Generator, shape: tuple[int, int], cells: int) -
 
 
 def _room(camera: Camera, seed: int) -> np.ndarray:
-    """The background: a tiled floor (y = 0) and a striped, mottled wall (z = -4), BGR uint8.
+    """The background: a tiled floor (y = 0) and striped, mottled walls, BGR uint8.
+
+    The walls stand at z = -4 (the one the first camera faces), x = ±6 and
+    z = 8, so that cameras around the path see a room too; each is seen from
+    inside the room only.
 
     Violet, a hue that none of :func:`draw_model`'s part colours (blues, greens,
     yellows, oranges) has, so that no part reads as a shadow of the background.
@@ -106,17 +135,23 @@ def _room(camera: Camera, seed: int) -> np.ndarray:
     rays = np.stack([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy, np.ones_like(u, float)], -1)
     rays = rays @ camera.R                                       # camera → world directions (R^T d)
     c = camera.center
-    wall_z = -4.0
     s_floor = np.where(rays[..., 1] < -1e-9, -c[1] / np.minimum(rays[..., 1], -1e-9), np.inf)
-    s_wall = (wall_z - c[2]) / rays[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # a wall is seen from inside the room only (rays leaving its centre), so that a camera
+        # standing beyond one looks through it
+        hits = [np.where((rays[..., a] * (w - mid) > 0) & (rays[..., a] * (w - c[a]) > 0),
+                         (w - c[a]) / rays[..., a], np.inf)
+                for a, w, mid in ((2, -4.0, 2.0), (0, -6.0, 0.0), (0, 6.0, 0.0), (2, 8.0, 2.0))]
+    s_wall = np.minimum.reduce(hits)
     floor = s_floor < s_wall
     s = np.where(floor, s_floor, s_wall)[..., None]
     p = c + s * rays                                             # world point seen by each pixel
+    along = np.where(np.minimum(hits[1], hits[2]) < np.minimum(hits[0], hits[3]), p[..., 2], p[..., 0])
     mottle = _value_noise(rng, (h, w), 12)[..., None]
     fine = _value_noise(rng, (h, w), 60)[..., None]
     tiles = ((np.floor(p[..., 0] / 0.5) + np.floor(p[..., 2] / 0.5)) % 2)[..., None]
     floor_bgr = np.array([150, 105, 145]) + tiles * np.array([35, 25, 35]) + 30 * (fine - 0.5)
-    stripes = (0.5 + 0.5 * np.sin(2 * math.pi * p[..., 0] / 0.3))[..., None]
+    stripes = (0.5 + 0.5 * np.sin(2 * math.pi * along / 0.3))[..., None]
     wall_bgr = np.array([175, 75, 160]) + stripes * np.array([30, 15, 25]) + 40 * (mottle - 0.5)
     image = np.where(floor[..., None], floor_bgr, wall_bgr)
     return np.clip(np.rint(image), 0, 255).astype(np.uint8)
@@ -136,13 +171,17 @@ class DemoSource:
         Chooses the walker's shape, the background and the noise.
     start : int
         Index of the first frame.
+    views : int
+        Calibrated cameras around the path (:func:`demo_cameras`); with more
+        than one, each frame holds every view's image (``Frame.views``).
 
     Attributes
     ----------
-    camera : Camera
-        The camera the frames are seen through (:func:`demo_camera`).
-    background : ndarray, uint8 (H, W, 3)
-        The clean background, the same behind every frame.
+    camera, cameras : Camera, list of Camera
+        The first view's camera (:func:`demo_camera`) and every view's.
+    background, backgrounds : ndarray, uint8 (H, W, 3), and a list of them
+        The clean background of the first view and of every view, the same
+        behind every frame.
     model : BodyModel
         The walker's own model (finer mesh; its ``x_d`` and ``x_i`` are in
         :meth:`truth`).
@@ -152,14 +191,19 @@ class DemoSource:
     fps = DEMO_FPS
 
     def __init__(self, frames: int | None = None, width: int = 640, height: int = 480,
-                 seed: int = 0, *, start: int = 0):
+                 seed: int = 0, *, start: int = 0, views: int = 1):
         self._range = _Range(start, DEMO_FRAMES if frames is None else frames)
+        if not isinstance(views, int) or views < 1:
+            raise UserError(f"views must be a whole number >= 1, got {views!r}", param="views")
         self.size = (int(width), int(height))
         self.seed = int(seed)
-        self.camera = demo_camera(width, height)
+        self.cameras = demo_cameras(views, width, height)
+        self.camera = self.cameras[0]
         self.model, self._rest = another_body(self.seed)
-        self.background = _room(self.camera, self.seed)
-        self.background.flags.writeable = False
+        self.backgrounds = [_room(cam, self.seed) for cam in self.cameras]
+        for b in self.backgrounds:
+            b.flags.writeable = False
+        self.background = self.backgrounds[0]
 
     def __len__(self) -> int:
         return self._range.frames
@@ -181,9 +225,13 @@ class DemoSource:
         return self.model.joint_positions(self.truth(index))
 
     def frame(self, index: int) -> Frame:
-        """Frame ``index``: the shaded walker over the background, flicker, blur and noise."""
-        rng = np.random.default_rng([self.seed, 3, index])
+        """Frame ``index``: the shaded walker over the background, flicker, blur and noise,
+        in every view."""
         t = index / self.fps
-        image = draw_model(self.model, self.truth(index), self.camera, background=self.background)
         gain = 1 + _FLICKER * math.sin(2 * math.pi * 0.7 * t) * math.sin(2 * math.pi * 0.13 * t + 1)
-        return Frame(index, t, sensor(image, gain, rng))
+        x = self.truth(index)
+        images = []
+        for v, (cam, background) in enumerate(zip(self.cameras, self.backgrounds)):
+            rng = np.random.default_rng([self.seed, 3, index] + ([v] if v else []))
+            images.append(sensor(draw_model(self.model, x, cam, background=background), gain, rng))
+        return Frame(index, t, images[0], tuple(images) if len(images) > 1 else ())

@@ -219,7 +219,8 @@ def open_source(path_or_none: str | os.PathLike | None, *, start: int = 0,
     frames
         Read at most this many frames (``None``: to the end).
     views
-        Cameras of a ``mocap:CLIP`` source (:class:`~silpose.tracking.mocap.MocapSource`).
+        Cameras of the demo or a ``mocap:CLIP`` source
+        (:class:`~silpose.tracking.mocap.MocapSource`).
 
     Returns
     -------
@@ -239,11 +240,14 @@ def open_source(path_or_none: str | os.PathLike | None, *, start: int = 0,
             if exc.name != f"{__package__}.demo":
                 raise
             raise UserError("built-in demo not available") from None
-        return DemoSource(start=start, frames=frames)
+        return DemoSource(start=start, frames=frames, views=views)
     if isinstance(path_or_none, str) and path_or_none.startswith("mocap:"):
         from .mocap import MocapSource
 
         return MocapSource(path_or_none.removeprefix("mocap:"), views, start=start, frames=frames)
+    if views != 1:
+        raise UserError(f"views is for the demo and mocap sources; a video or folder is one view "
+                        f"(several take a calibration), got views={views}", param="views")
     path = Path(path_or_none)
     if not path.exists():
         raise UserError(f"no such file or folder: {path}")

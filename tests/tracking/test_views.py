@@ -79,3 +79,20 @@ def test_the_cli_needs_a_calibration_for_several_videos(rig, capsys):
     a, b = folder(tmp / "cam_a", [1]), folder(tmp / "cam_b", [1])
     assert main(["track", str(a), str(b), "-o", str(tmp / "run.mcap")]) == 2
     assert "need --calibration" in capsys.readouterr().err
+
+
+def test_four_views_track_the_demo_better_than_its_first_view_alone(tmp_path):
+    from silpose.engine import BodyModel
+    from silpose.tracking.demo import DemoSource
+    from silpose.tracking.run import track
+
+    model = BodyModel.default()
+    runs = {}
+    for views in (1, 4):
+        demo = DemoSource(frames=6, start=30, views=views)
+        init = model.rest_pose()
+        init[: model.n_joint] = demo.truth(30)[: model.n_joint]
+        runs[views] = track(demo, tmp_path / f"demo{views}.mcap", init=init, images=False, progress=False)
+    one, four = runs[1], runs[4]
+    assert four.frames == one.frames == 6 and four.failures == 0
+    assert four.joint_3d_mm < 0.8 * one.joint_3d_mm, (four.joint_3d_mm, one.joint_3d_mm)
