@@ -301,6 +301,15 @@ class SilhouetteExtractor:
         As in :func:`extract_silhouette` (``threshold`` applies to ``"median"``;
         ``shadow`` and ``shadow_min`` also set the subtractors' shadow detection).
         ``roi`` and ``prior`` are defaults that a call may override.
+        ``.note`` says in words which background is in use (for a run's log).
+    update_rate : float
+        For ``"median"``: after each frame the background pixels (outside the
+        frame's foreground grown by ``update_margin`` pixels) move this far
+        towards the frame, ``B ← (1 − r) B + r I``, so slow changes of light
+        are followed while the subject, never background, leaves no trace;
+        0 keeps the background fixed.
+    update_margin : int
+        Pixels around the foreground left out of that update.
     learning_rate : float
         For the subtractors, per call (``learn`` always uses OpenCV's own):
         ``-1`` lets OpenCV choose, ``1 / min(2 * frames seen, history)``; early
@@ -315,6 +324,7 @@ class SilhouetteExtractor:
     def __init__(self, background: np.ndarray | None = None, method: BackgroundModel = "median",
                  *, threshold: float = 30.0, shadow: bool = True, shadow_min: float = 0.5,
                  morphology: int = 1, roi=None, prior=None, min_area: int = 100,
+                 update_rate: float = 0.0, update_margin: int = 5,
                  learning_rate: float = -1.0, **options):
         if method not in ("median", "mog2", "knn"):
             raise ValueError(f"method must be 'median', 'mog2' or 'knn', got {method!r}")
@@ -323,9 +333,18 @@ class SilhouetteExtractor:
         if method != "median" and background is not None:
             raise ValueError("a background image applies to method='median'; "
                              "'mog2' and 'knn' learn theirs from the frames")
+        if not 0.0 <= update_rate <= 1.0:
+            raise ValueError(f"update_rate must be in [0, 1], got {update_rate}")
+        if method != "median" and update_rate:
+            raise ValueError("update_rate applies to method='median'; the subtractors use learning_rate")
         if background is not None:
             _check_image(background, "background")
         self.method, self.background = method, background
+        self.update_rate, self.update_margin = float(update_rate), int(update_margin)
+        self._running = None                     # float32 background of the slow update
+        #: what the background is, for the run's log (set by whoever gives or learns it)
+        self.note = ("given" if background is not None else
+                     "none yet" if method == "median" else f"OpenCV {method.upper()} subtractor")
         self.threshold, self.shadow, self.shadow_min = threshold, shadow, shadow_min
         self.morphology, self.roi, self.prior, self.min_area = morphology, roi, prior, min_area
         self.learning_rate = learning_rate
@@ -348,6 +367,8 @@ class SilhouetteExtractor:
         if self._subtractor is None:
             self.background = median_background(frames, n, stride)
             self._shape = self.background.shape
+            self._running = None
+            self.note = f"temporal median of {n} frames, every {stride}th"
         else:
             for frame in itertools.islice(frames, 0, (n - 1) * stride + 1, stride):
                 self._foreground(frame, -1.0)
@@ -355,8 +376,28 @@ class SilhouetteExtractor:
 
     def __call__(self, frame: np.ndarray, *, roi=None, prior=None) -> np.ndarray:
         """The subject's silhouette in ``frame``; ``.last_info`` says which component (or None)."""
-        self._mask = clean(self._foreground(frame, self.learning_rate), self.morphology)
+        changed = self._foreground(frame, self.learning_rate)
+        self._mask = clean(changed, self.morphology)
+        if self.update_rate and self._subtractor is None:
+            self._update(frame, changed)
         return self.reselect(roi=roi, prior=prior)
+
+    def describe(self) -> str:
+        """One line on the background model and the shadow test, for a run's log."""
+        shadows = (f"shadows (brightness ratio {self.shadow_min:g}..1, same chromaticity) as background"
+                   if self.shadow else "no shadow test")
+        update = f", updated at rate {self.update_rate:g} outside the foreground" if self.update_rate else ""
+        return f"{self.note}{update}; {shadows}"
+
+    def _update(self, frame: np.ndarray, changed: np.ndarray) -> None:
+        """Blend ``frame`` into the background where nothing changed (``update_rate``)."""
+        if self._running is None:
+            self._running = self.background.astype(np.float32)
+        size = 2 * self.update_margin + 1
+        busy = cv2.dilate(changed.view(np.uint8), np.ones((size, size), np.uint8)).view(bool)
+        still = ~busy
+        self._running[still] += self.update_rate * (frame[still] - self._running[still])
+        self.background = np.rint(self._running).astype(np.uint8)
 
     def reselect(self, *, roi=None, prior=None) -> np.ndarray:
         """The subject among the last frame's components, chosen again with this roi or prior.
