@@ -373,6 +373,8 @@ def run_batch(sources, outdir, *, workers: int | None = None, address: str | Non
                   "sequences one after another in this process", file=sys.stderr)
     outdir.mkdir(parents=True, exist_ok=True)
     previous = _previous_rows(outdir)
+    if isinstance(camera, (str, os.PathLike)):
+        camera = os.path.abspath(camera)  # the workers' folder is not ours
     options = dict(frames=frames, start=start, images=images, image_every=image_every, camera=camera)
     if config is not None:
         options["config"] = config
