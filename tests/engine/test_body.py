@@ -5,7 +5,7 @@ import pytest
 
 from silpose.engine import BodyModel, Camera, project_model
 from silpose.engine import superquadric as sq
-from silpose.engine.body import ROOT_DOFS
+from silpose.engine.anatomy import ROOT_DOFS
 
 
 @pytest.fixture(scope="module")

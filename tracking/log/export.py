@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from silpose.engine import BodyModel
-from silpose.engine.body import ROOT_DOFS
+from silpose.engine.anatomy import ROOT_DOFS
 from silpose.engine.render import skeleton_segments
 from silpose.errors import UserError
 

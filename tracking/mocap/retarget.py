@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from silpose.engine import BodyModel, Evaluation, minimize
-from silpose.engine.body import ROOT_DOFS
+from silpose.engine.anatomy import ROOT_DOFS
 
 from .clips import humanoid
 
