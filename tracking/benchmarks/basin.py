@@ -7,6 +7,10 @@ then smoothed (section 5). Each term set is fitted
 from starts perturbed by increasing joint-angle noise (and translation), and
 scored against the clean target: success (IoU ≥ 0.9), final IoU, mean 2D
 joint error, iterations and time.
+
+The search study (:func:`search_study`, issue 14) asks more: the same body at
+random poses (every joint 20° from rest), no silhouette noise, starts with
+every joint perturbed by 20° or 30°; fit_frame against search_frame.
 """
 
 from __future__ import annotations
@@ -15,7 +19,7 @@ import time
 
 import numpy as np
 
-from silpose.engine import BodyModel, Camera, fit_frame, iou, render_silhouette, smooth_silhouette
+from silpose.engine import BodyModel, Camera, fit_frame, iou, render_silhouette, search_frame, smooth_silhouette
 from silpose.data import another_body
 from silpose.tracking.bench import Row, suite
 from silpose.data import noisy
@@ -93,6 +97,71 @@ def study(*, levels=(5, 10, 20, 30), n_poses=4, seeds=2, max_iterations=60, term
     return results
 
 
+TARGET_DEG = 20.0   # random target poses of the search study: every joint N(0, 20°) from rest
+SEARCH_METHODS = {
+    "fit_frame, area + attraction (paper)": ("fit", ("area", "attraction")),
+    "fit_frame, + explanation (ours)": ("fit", ("area", "attraction", "explanation")),
+    "search_frame, + explanation (ours)": ("search", ("area", "attraction", "explanation")),
+}
+
+
+def random_trials(model: BodyModel, camera: Camera, n: int, start_deg: float, target_deg: float = TARGET_DEG):
+    """``n`` trials ``(truth, silhouette, start)``: the same body, no silhouette noise, the target's
+    joints N(0, target_deg) from rest, the start's every joint N(0, start_deg) from the target's."""
+    lo, hi = model.limits
+    joints = slice(6, model.n_joint)
+    out = []
+    for trial in range(n):
+        rng = np.random.default_rng([trial, int(start_deg), 14])
+        truth = model.rest_pose()
+        truth[joints] += np.radians(target_deg) * rng.standard_normal(model.n_joint - 6)
+        truth = np.clip(truth, lo, hi)
+        start = truth.copy()
+        start[joints] += np.radians(start_deg) * rng.standard_normal(model.n_joint - 6)
+        out.append((truth, render_silhouette(model, truth, camera), np.clip(start, lo, hi)))
+    return out
+
+
+def search_study(*, levels=(20, 30), trials=10, hypotheses=64, methods=SEARCH_METHODS):
+    """fit_frame against search_frame on :func:`random_trials`: one dict per (method, start noise)."""
+    camera = Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=640, height=480)
+    model = BodyModel.default()
+    results = []
+    for deg in levels:
+        cases = random_trials(model, camera, trials, deg)
+        for label, (how, terms) in methods.items():
+            rows = []
+            for truth, silhouette, start in cases:
+                t = time.perf_counter()
+                if how == "search":
+                    res = search_frame(model, camera, silhouette, start, terms=terms, hypotheses=hypotheses)
+                else:
+                    res = fit_frame(model, camera, silhouette, start, terms=terms)
+                ms = 1e3 * (time.perf_counter() - t)
+                err = np.linalg.norm(camera.project(model.joint_positions(truth)).xy
+                                     - camera.project(model.joint_positions(res.params)).xy, axis=1)
+                rows.append((iou(render_silhouette(model, res.params, camera), silhouette), err.mean(),
+                             res.hypotheses, ms))
+            a = np.array(rows)
+            results.append({"terms": label, "noise_deg": deg, "runs": len(a), "success": float((a[:, 0] >= 0.9).mean()),
+                            "successes": int((a[:, 0] >= 0.9).sum()), "iou": float(a[:, 0].mean()),
+                            "joint_px": float(a[:, 1].mean()), "hypotheses": float(a[:, 2].mean()),
+                            "ms": float(np.median(a[:, 3]))})
+    return results
+
+
+def search_markdown(results) -> str:
+    """The search study as a markdown table."""
+    lines = [f"Targets: the same body at random poses (every joint N(0, {TARGET_DEG:g}°) from rest), no silhouette "
+             "noise, 640x480; starts: every joint of the target N(0, noise).", "",
+             "| method | start noise | IoU ≥ 0.9 | final IoU | 2D joint error (px) | hypotheses | median ms / frame |",
+             "|---|---|---|---|---|---|---|"]
+    for r in results:
+        lines.append(f"| {r['terms']} | {r['noise_deg']}° | {r['successes']}/{r['runs']} | {r['iou']:.3f} | "
+                     f"{r['joint_px']:.1f} | {r['hypotheses']:.0f} | {r['ms']:.0f} |")
+    return "\n".join(lines)
+
+
 def markdown(results) -> str:
     """The study as a markdown table."""
     lines = [f"IoU of the fitted model at the true pose (the ceiling): {results[0]['ceiling_iou']:.3f}", "",
@@ -108,6 +177,12 @@ def markdown(results) -> str:
 def basin(quick: bool):
     kw = dict(levels=(5, 20), n_poses=1, seeds=1, max_iterations=15) if quick else {}
     out = []
+    for r in search_study(**(dict(levels=(20,), trials=1, hypotheses=16) if quick else {})):
+        out.append(Row("basin", f"random 20° target, start from {r['noise_deg']}° noise", r["terms"],
+                       f"{r['runs']} frames, 640x480", median_ms=r["ms"], repeats=r["runs"],
+                       accuracy={"success": f"{r['successes']}/{r['runs']}", "iou": round(r["iou"], 4),
+                                 "joint_px": round(r["joint_px"], 2), "hypotheses": r["hypotheses"]},
+                       note="target >= 9/10 IoU >= 0.9 at a median <= 2 s per frame (search_frame, 20°)"))
     for r in study(**kw):
         out.append(Row("basin", f"fit from {r['noise_deg']}° noise", r["terms"], f"{r['runs']} fits, 640x480",
                        median_ms=r["ms"], repeats=r["runs"],
@@ -119,3 +194,5 @@ def basin(quick: bool):
 
 if __name__ == "__main__":  # python -m silpose.tracking.benchmarks.basin > docs/basin.md
     print(markdown(study()))
+    print()
+    print(search_markdown(search_study()))

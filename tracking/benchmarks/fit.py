@@ -1,4 +1,5 @@
-"""Bench ``fit`` on the body model: one LM iteration, a whole frame, and scipy on the same energy.
+"""Bench ``fit`` on the body model: one LM iteration, B hypotheses in one batch, a whole frame
+(fit_frame, search_frame), and scipy on the same energy.
 
 The energy is :func:`~silpose.engine.fit.fit_frame`'s default: the paper's
 ``("area", "attraction")`` in one view plus the non-penetration prior. Targets
@@ -21,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from silpose.engine import BodyModel, Camera, fit_frame, iou, project_model, render_silhouette
+from silpose.engine import BodyModel, Camera, fit_frame, iou, project_model, render_silhouette, search_frame
 from silpose.engine import likelihood as lk
 from silpose.engine.optimizer import Evaluation
 from silpose.engine.prior import SIGMA_PENETRATION, non_penetration, sphere_tree
@@ -51,13 +52,20 @@ def frames(model: BodyModel, cam: Camera, n: int):
 
 def evaluate(model: BodyModel, cam: Camera, obs: lk.Observation, x, cols) -> Evaluation:
     """One evaluation of fit_frame's default energy: render, area, attraction, penetration."""
-    kin = model.kinematics(x)
-    view = lk.view_model(model, x, cam, cols, kin)
-    terms = (*lk.evaluate(view, obs, {"area": (lk.SIGMA["area"], {}),
-                                      "attraction": (lk.SIGMA["attraction"], {})}).values(),
-             non_penetration(model, x, kin, cols))
-    return Evaluation(sum(t.energy for t in terms), sum(t.gradient for t in terms),
-                      sum(t.hessian for t in terms))
+    return evaluate_batch(model, cam, obs, [x], cols)[0]
+
+
+def evaluate_batch(model: BodyModel, cam: Camera, obs: lk.Observation, xs, cols) -> list[Evaluation]:
+    """:func:`evaluate` at B parameter vectors in one batch (one launch per stage, as fit_batch evaluates)."""
+    kins = [model.kinematics(x) for x in xs]
+    views = lk.view_models(model, xs, cam, cols, kins)
+    sums = lk.evaluate_batch(views, obs, {"area": (lk.SIGMA["area"], {}), "attraction": (lk.SIGMA["attraction"], {})})
+    out = []
+    for x, kin, terms in zip(xs, kins, sums):
+        terms = (*terms.values(), non_penetration(model, x, kin, cols))
+        out.append(Evaluation(sum(t.energy for t in terms), sum(t.gradient for t in terms),
+                              sum(t.hessian for t in terms)))
+    return out
 
 
 def solve(ev: Evaluation, lam: float = LAM) -> np.ndarray:
@@ -156,6 +164,42 @@ def one_iteration_rows(model: BodyModel, cam: Camera, observed, start, *, peer: 
                    accuracy={"silpose (analytic g, H)": accuracy}, notes=notes)
 
 
+HYPOTHESES = (1, 16, 64, 256)   # batch sizes of the "evaluate B hypotheses" rows
+HYPOTHESIS_DEG = 5.0            # joint noise of each hypothesis around the start, degrees
+
+
+def batch_rows(model: BodyModel, cam: Camera, observed, start, *, sizes=HYPOTHESES, repeats: int = 7):
+    """One evaluation of B hypotheses at once (:func:`evaluate_batch`), per B a row: the whole batch's
+    time, and per hypothesis beside it (against B = 1, a single evaluation through the same code)."""
+    obs = lk.Observation(cam, observed)
+    obs.distance  # noqa: B018
+    cols = np.flatnonzero(model.estimated)
+    rng = np.random.default_rng(14)
+    lo, hi = model.limits
+    rows, single = [], None
+    for b in sizes:
+        xs = []
+        for _ in range(b):
+            x = start.copy()
+            x[6:model.n_joint] += np.radians(HYPOTHESIS_DEG) * rng.standard_normal(model.n_joint - 6)
+            xs.append(np.clip(x, lo, hi))
+        energies = [e.energy for e in evaluate_batch(model, cam, obs, xs, cols)]
+        alone = evaluate(model, cam, obs, xs[-1], cols).energy
+        row, = compare("fit", "evaluate B hypotheses", f"{b} hypotheses", {"silpose evaluate_batch": lambda:
+                       evaluate_batch(model, cam, obs, xs, cols)}, repeats=max(3, repeats if b <= 64 else 3))
+        per = row.median_ms / b
+        single = per if b == 1 else single
+        row.accuracy = {"per_hypothesis_ms": round(per, 3),
+                        "last_equals_alone": bool(energies[-1] == alone)}
+        if single:
+            row.accuracy["per_hypothesis_vs_single"] = round(per / single, 3)
+        row.note = (f"{model.n_nodes} nodes, {cam.width}x{cam.height}: render + area + attraction + penetration "
+                    f"for each hypothesis (start + N(0, {HYPOTHESIS_DEG:g} deg) per joint); target at 64: "
+                    "per hypothesis <= half of B = 1")
+        rows.append(row)
+    return rows
+
+
 class _Cycle:
     """Each call runs ``fn(frame)`` on the next frame (round robin), keeping the last result per frame.
 
@@ -213,7 +257,30 @@ def whole_frame_rows(model: BodyModel, cam: Camera, quick: bool):
     if peer_row.median_ms:
         peer_row.note += (f" (energy only, Jacobian by 2-point, diff_step {FD_STEP:g}); same residual energy, "
                           "start, bounds, ftol/xtol/gtol" + (f"; capped at max_nfev={max_nfev}" if max_nfev else ""))
-    return rows
+    return rows + search_rows(model, cam, cases, observations, quick)
+
+
+def search_rows(model: BodyModel, cam: Camera, cases, observations, quick: bool):
+    """search_frame on fit_frame's frames and starts (the same energy): its time, energy and IoU."""
+    cols = np.flatnonzero(model.estimated)
+    kw = dict(hypotheses=16, rounds=1) if quick else dict(hypotheses=64)
+
+    def ours(i):
+        res = search_frame(model, cam, cases[i][0], cases[i][2], **kw)
+        return res.params, res.hypotheses
+
+    run = _Cycle(ours, len(cases))
+    row, = compare("fit", "search_frame, one frame", f"{model.n_nodes} nodes, {cols.size} params, "
+                   f"{cam.width}x{cam.height}, {len(cases)} frames", {f"silpose search_frame ({kw['hypotheses']} "
+                   "hypotheses)": run}, repeats=len(cases))
+    results = [r for _, r in sorted(run.results.items())]
+    row.accuracy = {"energy": round(float(np.mean([evaluate(model, cam, o, x, cols).energy
+                                                   for o, (x, _) in zip(observations, results)])), 5),
+                    "iou": round(float(np.mean([iou(render_silhouette(model, x, cam), t[1])
+                                                for (x, _), t in zip(results, cases)])), 4)}
+    row.note = (f"hypotheses tried per frame {[n for _, n in results]}; fit_frame, then rounds of "
+                "covariance-scaled samples + kinematic flips refined by fit_batch (the paper's pair)")
+    return [row]
 
 
 @suite("fit")
@@ -222,4 +289,6 @@ def bench_fit(quick: bool):
     cam = camera(*((320, 240) if quick else (640, 480)))
     observed, _, start = frames(model, cam, 1)[0]
     return (one_iteration_rows(model, cam, observed, start, peer=True, repeats=2 if quick else 15)
+            + batch_rows(model, cam, observed, start, sizes=(1, 16) if quick else HYPOTHESES,
+                         repeats=2 if quick else 7)
             + whole_frame_rows(model, cam, quick))
