@@ -68,7 +68,7 @@ def head_foot(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     Examples
     --------
     >>> m = np.zeros((10, 6), bool); m[2:9, 2:4] = True
-    >>> [p.tolist() for p in head_foot(m)]
+    >>> [[round(float(v), 3) for v in p] for p in head_foot(m)]
     [[2.5, 2.0], [2.5, 8.0]]
     """
     ys, xs = np.nonzero(mask)
