@@ -22,7 +22,7 @@ from silpose.tracking.tracker import TrackerConfig
 
 FRAMES = 6
 #: A cheap automatic start: the tests are about the batch, not the start.
-QUICK = TrackerConfig(start_headings_deg=(90.0,), start_refine=1)
+QUICK = TrackerConfig(start_headings_deg=(-90.0, 0.0, 90.0, 180.0), start_refine=1)
 LINUX = sys.platform.startswith("linux")
 
 
@@ -49,6 +49,24 @@ def _holder(path: str) -> int | None:
     return None
 
 
+def _run_and_kill(seqs, out, victim, retries):
+    """``run_batch`` in a thread; SIGKILL the worker once it writes ``victim``. (rows, the pid killed)."""
+    got = {}
+    run = threading.Thread(target=lambda: got.update(rows=run_batch(
+        seqs, out, workers=2, frames=FRAMES, images=False, config=QUICK, retries=retries, progress=False)))
+    run.start()
+    killed = None
+    deadline = time.monotonic() + 60
+    while LINUX and killed is None and run.is_alive() and time.monotonic() < deadline:
+        pid = _holder(victim)  # the worker writing the log: mid-task
+        if pid is not None:
+            os.kill(pid, signal.SIGKILL)
+            killed = pid
+        time.sleep(0.05)
+    run.join(180)
+    return got["rows"], killed
+
+
 def sequences(outdir, broken):
     """Three short sequences (the demo, a motion-capture clip, the demo under another name)
     and an unreadable video."""
@@ -64,20 +82,8 @@ def first_run(local_ray, tmp_path_factory):
     broken.write_bytes(b"not a video")
     out = tmp / "out"
     seqs = sequences(out, broken)
-    got = {}
-    run = threading.Thread(target=lambda: got.update(rows=run_batch(
-        seqs, out, workers=2, frames=FRAMES, images=False, config=QUICK, retries=2, progress=False)))
-    run.start()
-    killed = None
-    deadline = time.monotonic() + 60
-    while LINUX and killed is None and run.is_alive() and time.monotonic() < deadline:
-        pid = _holder(seqs[0].output)  # the worker writing the log: mid-task
-        if pid is not None:
-            os.kill(pid, signal.SIGKILL)
-            killed = pid
-        time.sleep(0.05)
-    run.join(180)
-    return out, seqs, got["rows"], killed
+    rows, killed = _run_and_kill(seqs, out, seqs[0].output, retries=2)
+    return out, seqs, rows, killed
 
 
 def test_logs_complete_and_summary_matches_each_log(first_run):
@@ -143,6 +149,15 @@ def test_worker_killed_mid_task_is_retried(first_run):
     s = log_summary(seqs[0].output)
     assert rows[0]["status"] == "ok", rows[0]["error"]
     assert not s["truncated"] and s["frames"] == rows[0]["frames"] == FRAMES
+
+
+def test_worker_killed_beyond_retries_fails_alone(local_ray, tmp_path):
+    if not LINUX:
+        pytest.skip("the worker is found through /proc")
+    seq = Sequence("doomed", "demo", str(tmp_path / "doomed.mcap"))
+    [row], killed = _run_and_kill([seq], tmp_path, seq.output, retries=0)
+    assert killed is not None
+    assert row["status"] == "failed" and "Worker" in row["error"] and "\n" not in row["error"]
 
 
 def test_without_ray_runs_in_process(tmp_path, monkeypatch, capsys):
