@@ -305,7 +305,8 @@ def _run_ray(ray, todo: list[Sequence], options: dict, results: _Results, limit:
     except KeyboardInterrupt:
         for ref in running:
             ray.cancel(ref)  # a KeyboardInterrupt in the task: track closes its log
-        ray.wait(list(running), num_returns=len(running), timeout=CANCEL_GRACE_S)
+        if running:
+            ray.wait(list(running), num_returns=len(running), timeout=CANCEL_GRACE_S)
         for seq in [*running.values(), *queue]:
             results.add(_interrupted(seq))
         raise
