@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import itertools
 import time
+import weakref
 
 import numpy as np
 
@@ -37,9 +38,9 @@ MAX_TURN = 0.6
 MAX_SHIFT = 0.15
 
 
-def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int = 64, rounds: int = 3,
+def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int = 64, rounds: int = 4,
                  scale: float = SCALE, flips: bool = True, screen_iterations: int = 3, keep: int | None = None,
-                 refine_iterations: int = 15, seed=0, **options) -> FitResult:
+                 refine_iterations: int = 10, seed=0, **options) -> FitResult:
     """Fit from ``init``, then search around the optimum with ``hypotheses`` starts per round.
 
     Parameters
@@ -50,12 +51,16 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
         Starts per round: the kinematic flips of the current best (one per
         limb whose flip moves its end by more than 2 cm), the rest drawn from
         N(x*, scale² H⁻¹). All are fitted together for ``screen_iterations``
-        (one :func:`~silpose.engine.fit.fit_batch`); the ``keep`` lowest
-        (default ``hypotheses // 8``, at least 4) go on for ``refine_iterations``
-        (a second one).
+        on a coarser mesh of the same body (:func:`screening_model`, one
+        :func:`~silpose.engine.fit.fit_batch`); the ``keep`` lowest (default
+        ``hypotheses // 16``, at least 4) go on for ``refine_iterations`` on
+        ``model`` itself (a second one).
     rounds : int
-        Rounds of sampling and refinement; a round that finds nothing better
-        than the best so far ends the search.
+        Rounds of sampling and refinement. A quarter of a round's samples are
+        drawn around a second seed: in the first round the start itself (H
+        there), later the best other minimum of the last round. A round that
+        finds nothing better than the best so far doubles the spread of the
+        next; two such rounds in a row end the search.
     scale : float
         Inflation of the sampling standard deviations (steps capped at
         :data:`MAX_TURN` radians per angle and :data:`MAX_SHIFT` m for the root).
@@ -94,27 +99,51 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
     cams, sils = _views(camera, silhouette)
     observations = [_observation(c, s) for c, s in zip(cams, sils)]
     rng = np.random.default_rng(seed)
+    coarse = screening_model(model)
     best = fit_batch(model, cams, observations, [init], **options)[0]
-    tried, found = 1, [best]
+    start = fit_batch(model, cams, observations, [init], **{**options, "max_iterations": 0})[0]   # H there
+    tried, found, other, spread, stale = 1, [best], start, scale, 0
+    cols = options.get("columns")
     for _ in range(rounds if np.isfinite(best.energy) else 0):
         starts = kinematic_flips(model, best.params, cams[0].center)[:hypotheses] if flips else []
-        starts += covariance_samples(model, best, hypotheses - len(starts), scale, rng, options.get("columns"))
-        screened = fit_batch(model, cams, observations, starts, **{**options, "max_iterations": screen_iterations})
+        n = hypotheses - len(starts)
+        share = n // 4 if other is not None and other.hessian is not None else 0
+        starts += covariance_samples(model, best, n - share, spread, rng, cols)
+        starts += covariance_samples(model, other, share, spread, rng, cols)
+        screened = fit_batch(coarse, cams, observations, starts, **{**options, "max_iterations": screen_iterations})
         screened.sort(key=lambda r: r.energy)
-        best_starts = [r.params for r in screened[:keep or max(4, hypotheses // 8)]]
-        results = fit_batch(model, cams, observations, best_starts,
-                            **{**options, "max_iterations": refine_iterations})
+        kept = [r.params for r in screened[:keep or max(4, hypotheses // 16)]]
+        results = fit_batch(model, cams, observations, kept, **{**options, "max_iterations": refine_iterations})
+        results.sort(key=lambda r: r.energy)
         tried += len(starts)
-        found += results + screened
-        better = min(results, key=lambda r: r.energy)
-        if not better.energy < best.energy:
-            break
-        best = better
+        found += results
+        if results[0].energy < best.energy:
+            best, spread, stale = results[0], scale, 0
+        else:               # nothing better: look farther, twice, before giving up
+            spread, stale = 2 * spread, stale + 1
+            if stale == 2:
+                break
+        other = next((r for r in results if r.energy > best.energy * (1 + 1e-6)), None)
     energies = np.unique([r.energy for r in found if np.isfinite(r.energy)])
     runner_up = [float(e) for e in energies[energies > best.energy * (1 + 1e-9)][:5]]
     best.hypotheses, best.runner_up = tried, runner_up
     best.timings = {**best.timings, "total_ms": 1e3 * (time.perf_counter() - t_start)}
     return best
+
+
+def screening_model(model: BodyModel) -> BodyModel:
+    """The same body (parts, parameters, estimated set) on a mesh of half the rings and segments
+    (at least 6 × 8): about a quarter of the nodes and triangles, for ranking hypotheses."""
+    key = (model.rings, model.segments, model.estimated.tobytes())
+    cached = _SCREENING.get(model)
+    if cached is None or cached[0] != key:
+        coarse = BodyModel(model.parts, max(6, model.rings // 2), max(8, model.segments // 2),
+                           estimated=model.estimated.copy())
+        cached = _SCREENING[model] = (key, coarse)
+    return cached[1]
+
+
+_SCREENING: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def covariance_samples(model: BodyModel, result: FitResult, n: int, scale: float, rng, columns=None) -> list:
