@@ -144,7 +144,8 @@ def fit_batch(model: BodyModel, camera, silhouette, inits, terms=("area", "attra
     systems together. Each fit keeps its own λ, bounds and stopping
     (:func:`optimizer.minimize_batch`); one that stops leaves the batch. Each
     result is what :func:`fit_frame` gives from that start. The parameters
-    are :func:`fit_frame`'s; ``callback(member, x, record)`` stops a member by
+    are :func:`fit_frame`'s, except that ``reference`` may also be one pose
+    per start, (B, P), and ``callback(member, x, record)`` stops a member by
     returning True. ``timings`` are the batch's, shared by its results.
 
     Examples
@@ -173,6 +174,12 @@ def fit_batch(model: BodyModel, camera, silhouette, inits, terms=("area", "attra
             o.distance  # noqa: B018  (built once per frame, reused by every evaluation)
     t_fields = time.perf_counter() - t_fields
     options = {name: (sig[name], {"second_order": area_second_order} if name == "area" else {}) for name in terms}
+    if reference is not None:
+        reference = np.asarray(reference, dtype=np.float64)
+        reference = np.broadcast_to(reference, (len(starts), len(model.param_names))) if reference.ndim == 1 \
+            else reference
+        if reference.shape != (len(starts), len(model.param_names)):
+            raise ValueError(f"reference must be one pose (P,) or one per start (B, P), got {reference.shape}")
     priors = {"penetration": penetration, "reference": reference, "reference_sigma": reference_sigma, "rest": rest}
     energy = _Energy(model, observations, options, cols, starts, priors)
     lo, hi = model.limits
@@ -235,11 +242,11 @@ class _Energy:
                 points[b].append(np.where(view.projection.in_front[:, None], view.projection.xy, 0.0))
                 rasters[b].append(view.raster)
         out = []
-        for b, (x, kin) in enumerate(zip(xs, kins)):
+        for b, (x, kin, m) in enumerate(zip(xs, kins, members)):
             if priors["penetration"]:
                 contributions[b].append(("penetration", non_penetration(model, x, kin, cols)))
             if priors["reference"] is not None:
-                contributions[b].append(("reference", reference_pull(x, priors["reference"], cols,
+                contributions[b].append(("reference", reference_pull(x, priors["reference"][m], cols,
                                                                      priors["reference_sigma"])))
             if priors["rest"]:
                 contributions[b].append(("rest", rest_prior(model, x, cols)))

@@ -99,3 +99,13 @@ def test_init_is_clipped_into_the_limits(model, camera, scene):
     with pytest.warns(UserWarning, match="l_knee"):
         res = fit_batch(model, camera, sil, [x, truth], max_iterations=1)
     assert res[0].params[model.index["l_knee"]] >= model.limits[0][model.index["l_knee"]]
+
+
+def test_a_reference_per_start(model, camera, scene):
+    truth, sil = scene
+    inits = [start(model, truth, 8.0, seed=s) for s in (20, 21)]
+    together = fit_batch(model, camera, sil, inits, reference=np.stack(inits), max_iterations=4)
+    for res, x0 in zip(together, inits):
+        same(res, fit_frame(model, camera, sil, x0, reference=x0, max_iterations=4))
+    with pytest.raises(ValueError, match="reference"):
+        fit_batch(model, camera, sil, inits, reference=np.zeros((3, len(truth))))
