@@ -20,16 +20,30 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["Appearance", "bhattacharyya", "colour_histogram"]
+__all__ = ["Appearance", "bhattacharyya", "colour_bins", "colour_histogram"]
 
 HUE_BINS, SAT_BINS, GREY_BANDS = 12, 4, 4
 
 
-def colour_histogram(image: np.ndarray, mask: np.ndarray, *, min_saturation: int = 40,
-                     min_value: int = 40) -> np.ndarray | None:
-    """Normalised colour histogram of the BGR ``image`` under ``mask``; None for an empty mask.
+def colour_bins(image: np.ndarray, mask: np.ndarray, *, min_saturation: int = 40,
+               min_value: int = 40) -> np.ndarray:
+    """The histogram bin of every pixel of the BGR ``image`` under ``mask`` (int, in mask order).
 
     ``HUE_BINS × SAT_BINS`` chromatic bins, then ``GREY_BANDS`` achromatic bins by value.
+    """
+    hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)[np.asarray(mask, bool)].astype(np.int32)
+    h, s, v = hsv[:, 0], hsv[:, 1], hsv[:, 2]
+    chromatic = (s >= min_saturation) & (v >= min_value)
+    hue_bin = np.minimum(h * HUE_BINS // 180, HUE_BINS - 1)
+    sat_bin = np.clip((s - min_saturation) * SAT_BINS // max(256 - min_saturation, 1), 0, SAT_BINS - 1)
+    grey_bin = HUE_BINS * SAT_BINS + np.minimum(v * GREY_BANDS // 256, GREY_BANDS - 1)
+    return np.where(chromatic, hue_bin * SAT_BINS + sat_bin, grey_bin)
+
+
+def colour_histogram(image: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
+    """Normalised colour histogram of the BGR ``image`` under ``mask``; None for an empty mask.
+
+    The bins are :func:`colour_bins`'.
 
     Examples
     --------
@@ -38,17 +52,9 @@ def colour_histogram(image: np.ndarray, mask: np.ndarray, *, min_saturation: int
     >>> round(float(h.sum()), 6), round(float(h.max()), 2)
     (1.0, 0.5)
     """
-    mask = np.asarray(mask, bool)
-    if not mask.any():
+    if not np.any(mask):
         return None
-    hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)[mask].astype(np.int32)
-    h, s, v = hsv[:, 0], hsv[:, 1], hsv[:, 2]
-    chromatic = (s >= min_saturation) & (v >= min_value)
-    hue_bin = np.minimum(h * HUE_BINS // 180, HUE_BINS - 1)
-    sat_bin = np.minimum((s - min_saturation) * SAT_BINS // max(256 - min_saturation, 1), SAT_BINS - 1)
-    grey_bin = HUE_BINS * SAT_BINS + np.minimum(v * GREY_BANDS // 256, GREY_BANDS - 1)
-    bins = np.where(chromatic, hue_bin * SAT_BINS + np.clip(sat_bin, 0, SAT_BINS - 1), grey_bin)
-    hist = np.bincount(bins, minlength=HUE_BINS * SAT_BINS + GREY_BANDS).astype(np.float64)
+    hist = np.bincount(colour_bins(image, mask), minlength=HUE_BINS * SAT_BINS + GREY_BANDS).astype(np.float64)
     return hist / hist.sum()
 
 
@@ -90,6 +96,19 @@ class Appearance:
             return
         self.histogram = hist if self.histogram is None else (1 - self.rate) * self.histogram + self.rate * hist
         self.frames += 1
+
+    def likely(self, image: np.ndarray, mask: np.ndarray, floor: float = 0.01) -> np.ndarray:
+        """The pixels of ``mask`` whose colour bin holds at least ``floor`` of the model (bool (H, W)).
+
+        Histogram back-projection (Swain & Ballard 1991): where a merged blob
+        is the subject by colour. All of ``mask`` before the model has a histogram.
+        """
+        mask = np.asarray(mask, bool)
+        if self.histogram is None:
+            return mask.copy()
+        out = np.zeros_like(mask)
+        out[mask] = self.histogram[colour_bins(image, mask)] >= floor
+        return out
 
     def distance(self, image: np.ndarray, mask: np.ndarray) -> float:
         """Bhattacharyya distance of the pixels under ``mask`` to the model (1 when either is empty)."""

@@ -399,6 +399,13 @@ class SilhouetteExtractor:
         self._running[still] += self.update_rate * (frame[still] - self._running[still])
         self.background = np.rint(self._running).astype(np.uint8)
 
+    @property
+    def foreground_mask(self) -> np.ndarray:
+        """The last frame's cleaned foreground, every component (before the subject is chosen)."""
+        if self._mask is None:
+            raise ValueError("no frame yet: call the extractor on one first")
+        return self._mask
+
     def reselect(self, *, roi=None, prior=None) -> np.ndarray:
         """The subject among the last frame's components, chosen again with this roi or prior.
 

@@ -146,7 +146,7 @@ def cmd_smooth(args) -> int:
 # ----------------------------------------------------------------------------- track
 def cmd_track(args) -> int:
     from silpose.tracking.run import resolve_cameras, track
-    from silpose.tracking.sources import open_source
+    from silpose.tracking.sources import MaskSource, open_source
     from silpose.tracking.views import open_views
 
     # before any source is opened; track() checks again against what the sources read
@@ -164,15 +164,21 @@ def cmd_track(args) -> int:
     else:
         source = open_source(args.sources[0] if args.sources else None, start=args.start,
                              frames=args.frames, views=args.views)
-        camera = resolve_cameras(source, [args.camera] if args.camera else None, fov_y_deg=args.fov,
-                                 eye=_floats(args.eye, 3, "--eye"), target=_floats(args.target, 3, "--target"))
+        if args.masks:
+            source = MaskSource(source, args.masks)
+        look_at = (args.fov, args.eye, args.target) != (55.0, "0,1.2,5", "0,1.2,0")
+        camera = None  # none given: the source's own, else self-calibrated from the walker
+        if args.camera or look_at:
+            camera = resolve_cameras(source, [args.camera] if args.camera else None, fov_y_deg=args.fov,
+                                     eye=_floats(args.eye, 3, "--eye"),
+                                     target=_floats(args.target, 3, "--target"))
     roi = tuple(int(v) for v in _floats(args.roi, 4, "--roi")) if args.roi else None
     if args.image_every < 1:
         raise UserError(f"--image-every must be >= 1, got {args.image_every}")
     summary = track(source, args.output, start=args.start, frames=args.frames,  # logged with the run
                     init=args.init, camera=camera, roi=roi,
                     background=args.background, images=not args.no_images,
-                    image_every=args.image_every, overwrite=args.overwrite)
+                    image_every=args.image_every, overwrite=args.overwrite, save_camera=args.save_camera)
     print(summary)
     return 0
 
@@ -219,6 +225,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--roi", metavar="x,y,w,h", help="box around the subject in the first frame")
     p.add_argument("--background", metavar="IMG", help="image of the empty scene; default the demo's, "
                    "else the temporal median of frames sampled over the source")
+    p.add_argument("--masks", metavar="DIR", help="folder of the subject's masks, one image per frame "
+                   "(same names as the frames, else in order); background subtraction is skipped")
+    p.add_argument("--save-camera", metavar="CAM.json", help="write the run's camera (self-calibrated "
+                   "from the walker when none is given) to this file")
     p.add_argument("--no-images", action="store_true", help="leave the image channels out of the log")
     p.add_argument("--image-every", type=_whole, default=1, metavar="K", help="log images every K-th frame")
     g = p.add_argument_group("camera (a JSON file; else the source's own, or a look-at camera from "

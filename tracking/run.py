@@ -33,6 +33,10 @@ __all__ = ["Run", "Summary", "Tally", "default_camera", "open_run", "record_fram
 
 #: Frames of the source sampled for the background's temporal median.
 BACKGROUND_SAMPLES = 25
+#: Rate of the background's slow update outside the foreground (per frame).
+BACKGROUND_UPDATE = 0.01
+#: Frames whose walker calibrates a camera when none is given.
+SELF_CALIBRATION_FRAMES = 30
 
 
 def default_camera(width: int, height: int, *, fov_y_deg: float = 55.0, eye=(0.0, 1.2, 5.0),
@@ -188,11 +192,51 @@ def _extractors(source, background, config: TrackerConfig, views: int) -> tuple[
         [source.background] if getattr(source, "background", None) is not None else None)
     if own is not None:
         return [SilhouetteExtractor(np.asarray(b), min_area=config.min_area) for b in own], "the source's own"
-    total = _length(source)
+    whole = _whole(source)       # sampled over the whole video, not only the frames tracked
+    total = _length(whole)
     stride = max(1, total // BACKGROUND_SAMPLES) if total else 5
-    extractors = [SilhouetteExtractor(min_area=config.min_area).learn(
-        (f.images[v] for f in source), BACKGROUND_SAMPLES, stride) for v in range(views)]
-    return extractors, f"temporal median of {BACKGROUND_SAMPLES} frames, every {stride}th"
+    extractors = [SilhouetteExtractor(min_area=config.min_area, update_rate=BACKGROUND_UPDATE).learn(
+        (f.images[v] for f in whole), BACKGROUND_SAMPLES, stride) for v in range(views)]
+    where = "the whole source" if whole is not source else "the frames tracked"
+    return extractors, f"{extractors[0].describe()}; sampled over {where}"
+
+
+def _whole(source):
+    """The whole video or folder a (single-view) source reads part of; else the source itself."""
+    from .sources import FolderSource, VideoSource
+
+    if type(source) in (VideoSource, FolderSource):
+        return type(source)(source.path)
+    return source
+
+
+def self_calibrate(source, extractor: SilhouetteExtractor, roi, model: BodyModel,
+                   frames: int = SELF_CALIBRATION_FRAMES):
+    """The camera from the chosen walker's head and foot points over the first ``frames``
+    frames (:func:`~silpose.engine.selfcalib.calibrate_from_walker`), the walker taken
+    as tall as ``model``; None when too few frames show the walker."""
+    from silpose.engine.selfcalib import calibrate_from_walker, head_foot
+
+    from .subject import SubjectConfig, SubjectTracker
+
+    follow = SubjectTracker(SubjectConfig(min_area=extractor.min_area))
+    heads, feet = [], []
+    for k, frame in zip(range(frames), source):
+        if frame.mask is None:
+            extractor(frame.image)
+        foreground = extractor.foreground_mask if frame.mask is None else frame.mask
+        mask, state = follow.choose(foreground, frame.image, None, roi if k == 0 else None)
+        points = head_foot(mask) if state.state == "tracking" else None
+        if points is not None:
+            heads.append(points[0])
+            feet.append(points[1])
+    if len(heads) < 4:
+        return None
+    stature = float(np.ptp(model.mesh(model.rest_pose()).vertices[:, 1]))
+    try:
+        return calibrate_from_walker(heads, feet, *source.size, person_height=stature)
+    except ValueError:
+        return None
 
 
 def _metadata(source, model: BodyModel, cameras: list, config: TrackerConfig, **run) -> dict:
@@ -222,7 +266,7 @@ def _check_roi(roi, size) -> None:
 
 def open_run(source, *, frames: int | None = None, start: int = 0, init=None, camera=None, roi=None,
              background=None, config: TrackerConfig = TrackerConfig(),
-             model: BodyModel | None = None) -> Run:
+             model: BodyModel | None = None, save_camera=None) -> Run:
     """Open the source (a path, ``None`` for the demo, or an opened source), choose the
     camera, learn or load the background and build the tracker: every check a run makes
     before it writes anything. The arguments are :func:`track`'s."""
@@ -233,14 +277,24 @@ def open_run(source, *, frames: int | None = None, start: int = 0, init=None, ca
     if roi is not None:
         _check_roi(roi, source.size)
     model = model or BodyModel.default()
-    cameras = resolve_cameras(source, None if camera is None else
-                              list(camera) if isinstance(camera, (list, tuple)) else [camera])
+    calibration = None
+    if camera is None and getattr(source, "camera", None) is None and not getattr(source, "cameras", None):
+        extractors, background_note = _extractors(source, background, config, 1)
+        calibration = self_calibrate(source, extractors[0], roi, model)
+        camera = None if calibration is None else calibration.camera
+        cameras = resolve_cameras(source, None if camera is None else [camera])
+    else:
+        cameras = resolve_cameras(source, None if camera is None else
+                                  list(camera) if isinstance(camera, (list, tuple)) else [camera])
+        extractors, background_note = _extractors(source, background, config, len(cameras))
+    if save_camera is not None:
+        cameras[0].save(save_camera)
     if init is not None and not isinstance(init, np.ndarray):
         init = model.load_pose(init)
-    extractors, background_note = _extractors(source, background, config, len(cameras))
     tracker = Tracker(model, cameras, extractors, config=config, init=init, roi=roi)
     metadata = _metadata(source, model, cameras, config, start=start, frames=frames, roi=roi,
-                         init="given" if init is not None else "automatic", background=background_note)
+                         init="given" if init is not None else "automatic", background=background_note,
+                         self_calibration=None if calibration is None else calibration.to_dict())
     return Run(source, model, cameras, tracker, metadata)
 
 
@@ -301,6 +355,7 @@ def _fit_dict(step: Step, time_s: float, model: BodyModel, names: list[str]) -> 
         "status": step.status, "fit_status": res.status if res else None,
         "iou": _number(res.iou) if res else None, "mode": step.mode, "restarts": step.restarts,
         "subject": subject, "views": views, "timings_ms": dict(step.timings_ms),
+        "identity": step.identities[0].to_dict() if step.identities else None,
     }
 
 
@@ -382,7 +437,7 @@ class Tally:
 def track(source, output, *, frames: int | None = None, start: int = 0, init=None, camera=None,
           roi=None, background=None, images: bool = True, image_every: int = 1, progress: bool = True,
           config: TrackerConfig = TrackerConfig(), model: BodyModel | None = None,
-          overwrite: bool = False) -> Summary:
+          overwrite: bool = False, save_camera=None) -> Summary:
     """Track the person in ``source`` and write every frame to the run log ``output``.
 
     Parameters
@@ -405,7 +460,11 @@ def track(source, output, *, frames: int | None = None, start: int = 0, init=Non
         ``(x, y, w, h)`` of the subject in the first frame.
     background
         The empty scene: an image or image file; default the source's own (the
-        demo's), else the temporal median of 25 frames sampled over the source.
+        demo's), else the temporal median of 25 frames sampled over the whole
+        video or folder, slowly updated outside the foreground, shadows suppressed.
+    save_camera
+        Write the run's camera (given, or self-calibrated from the walker over
+        the first frames when none is given) to this camera JSON file.
     images, image_every
         Log the input, silhouette and overlay images (every k-th frame).
     progress
@@ -426,7 +485,7 @@ def track(source, output, *, frames: int | None = None, start: int = 0, init=Non
     from tqdm import tqdm
 
     run = open_run(source, frames=frames, start=start, init=init, camera=camera, roi=roi,
-                   background=background, config=config, model=model)
+                   background=background, config=config, model=model, save_camera=save_camera)
     check_outputs([output], [*inputs_of(run.source), *paths_in(init, camera, background)],
                   overwrite=overwrite)  # RunLog then takes the output's lock before emptying it
     tally = Tally()
@@ -438,7 +497,8 @@ def track(source, output, *, frames: int | None = None, start: int = 0, init=Non
             done = time.perf_counter()
             for frame in bar:
                 got = time.perf_counter()
-                step = run.tracker.step(frame.index, frame.images)
+                step = run.tracker.step(frame.index, frame.images,
+                                        None if frame.mask is None else [frame.mask])
                 with_images = log.images and log.frames_written % log.image_every == 0
                 rec, errors = record_frame(run, frame, step, images=with_images)
                 log.write_frame(rec)

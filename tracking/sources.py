@@ -23,7 +23,8 @@ import numpy as np
 
 from silpose.errors import UserError
 
-__all__ = ["FOLDER_FPS", "IMAGE_SUFFIXES", "Frame", "FolderSource", "VideoSource", "open_source"]
+__all__ = ["FOLDER_FPS", "IMAGE_SUFFIXES", "Frame", "FolderSource", "MaskSource", "VideoSource",
+           "open_source"]
 
 #: Frame rate of a folder of images when none is given.
 FOLDER_FPS = 25.0
@@ -43,6 +44,7 @@ class Frame:
     time_s: float
     image: np.ndarray
     views: tuple = ()
+    mask: np.ndarray | None = None   #: the user's silhouette of the subject (:class:`MaskSource`)
 
     @property
     def images(self) -> tuple:
@@ -204,6 +206,70 @@ class FolderSource:
                                 f"the folder's first is {self.size[0]}x{self.size[1]}")
             index = self._range.start + k
             yield Frame(index, index / self.fps, image)
+
+
+class MaskSource:
+    """A source's frames, each with the user's mask of the subject from a folder of images.
+
+    The masks pair with the frames by name where the source is a folder whose
+    images have the masks' names (stems, any image suffix), else by order: the
+    k-th mask (natural order of names) is frame k's, counted from the first
+    frame of the video. A mask pixel is the subject where its value exceeds 127.
+    Everything else (``name``, ``fps``, ``size``, ``len()``, a ``camera`` or
+    ``truth`` it has) is the source's.
+
+    Examples
+    --------
+    >>> import tempfile, cv2
+    >>> from silpose.tracking.demo import DemoSource
+    >>> folder = tempfile.mkdtemp()
+    >>> for k in range(2):
+    ...     _ = cv2.imwrite(f"{folder}/m{k}.png", np.full((48, 64), 255 * k, np.uint8))
+    >>> frames = list(MaskSource(DemoSource(frames=2, width=64, height=48), folder))
+    >>> [int(f.mask.sum()) for f in frames]
+    [0, 3072]
+    """
+
+    def __init__(self, source, masks: str | os.PathLike):
+        folder = Path(masks)
+        if not folder.is_dir():
+            raise UserError(f"masks must be a folder of images, got {folder}", param="masks")
+        files = sorted((p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES),
+                       key=lambda p: natural_key(p.name))
+        if not files:
+            raise UserError(f"no mask images in folder {folder}", param="masks")
+        self.source, self.folder = source, folder
+        self.name, self.fps, self.size = source.name, source.fps, source.size
+        by_stem = {p.stem: p for p in files}
+        own = getattr(source, "files", None)
+        if own is not None and all(f.stem in by_stem for f in own):
+            start = source._range.start
+            self._files = {start + k: by_stem[f.stem] for k, f in enumerate(own)}
+        else:
+            self._files = dict(enumerate(files))
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+    def __getattr__(self, name: str):
+        if name == "source":                      # not set yet: no recursion
+            raise AttributeError(name)
+        return getattr(self.source, name)
+
+    def __iter__(self) -> Iterator[Frame]:
+        import cv2
+
+        for frame in self.source:
+            file = self._files.get(frame.index)
+            if file is None:
+                raise UserError(f"no mask for frame {frame.index} in {self.folder}", param="masks")
+            mask = cv2.imread(str(file), cv2.IMREAD_GRAYSCALE)
+            if mask is None:
+                raise UserError(f"cannot read mask {file}", param="masks")
+            if (mask.shape[1], mask.shape[0]) != tuple(self.size):
+                raise UserError(f"mask {file} is {mask.shape[1]}x{mask.shape[0]}, the frames "
+                                f"{self.size[0]}x{self.size[1]}", param="masks")
+            yield Frame(frame.index, frame.time_s, frame.image, frame.views, mask > 127)
 
 
 def open_source(path_or_none: str | os.PathLike | None, *, start: int = 0,

@@ -42,7 +42,9 @@ from silpose.engine import BodyModel, Camera, render_silhouette
 from silpose.engine.fit import FitResult, fit_frame
 from silpose.engine.likelihood import Observation
 from silpose.engine.metrics import iou
-from silpose.engine.silhouette import SilhouetteExtractor, Subject, smooth_silhouette
+from silpose.engine.silhouette import SilhouetteExtractor, Subject, clean, smooth_silhouette
+
+from .subject import SubjectConfig, SubjectState, SubjectTracker
 
 __all__ = ["Step", "Tracker", "TrackerConfig"]
 
@@ -90,6 +92,7 @@ class Step:
     restarts: int = 0
     timings_ms: dict = field(default_factory=dict)
     view_ious: list = field(default_factory=list)  # per view, IoU of the kept fit (None where unseen)
+    identities: list = field(default_factory=list)  # per view, the SubjectState (tracking, merged, lost, ...)
 
     @property
     def params(self) -> np.ndarray | None:
@@ -104,6 +107,16 @@ class Step:
     def subject(self) -> Subject | None:
         """The first view's subject."""
         return self.subjects[0]
+
+
+def _subject(mask: np.ndarray, state: SubjectState) -> Subject | None:
+    """The :class:`Subject` record of the pixels the identity kept (None when lost or empty)."""
+    ys, xs = np.nonzero(mask)
+    if not xs.size or state.bbox is None:
+        return None
+    overlap = int(round((state.overlap or 1.0) * xs.size))
+    return Subject(0, int(xs.size), state.bbox, (float(xs.mean()), float(ys.mean())), overlap,
+                   state.candidates, state.reason)
 
 
 def _iou_key(res: FitResult) -> tuple:
@@ -146,6 +159,7 @@ class Tracker:
         self.energies: deque[float] = deque(maxlen=config.energy_window)
         self.failures_in_a_row = 0
         self._fitted = False
+        self.identity = [SubjectTracker(SubjectConfig(min_area=config.min_area)) for _ in self.cameras]
         self._rest = model.rest_pose()
         self._height = float(np.ptp(model.mesh(self._rest).vertices[:, 1]))
         sigma = np.full(len(model.param_names), config.reference_sigma_deg * D)
@@ -154,10 +168,11 @@ class Tracker:
         self._reference_sigma = sigma
 
     # ------------------------------------------------------------------ one frame
-    def step(self, index: int, images) -> Step:
+    def step(self, index: int, images, masks=None) -> Step:
         """Extract, smooth, predict, fit, check and if needed recover or restart, for one frame.
 
-        ``images`` holds one image per view (a single image for one view).
+        ``images`` holds one image per view (a single image for one view); ``masks``
+        (the same) the user's own silhouettes, which replace background subtraction.
         """
         images = [images] if isinstance(images, np.ndarray) else list(images)
         if len(images) != len(self.cameras):
@@ -175,13 +190,13 @@ class Tracker:
         prediction = self.predict(index) if tracking else None
         priors = [render_silhouette(self.model, prediction, cam) if tracking else None for cam in self.cameras]
         lap("predict")
-        raws, subjects = self._extract(images, priors)
+        raws, subjects, identities = self._extract(images, priors, masks)
         lap("extract")
         seen = [v for v, s in enumerate(subjects) if s is not None and s.area >= self.config.min_area]
         if not seen or 0 not in seen and not tracking:  # the first view places the automatic start
             self.lose()
             return Step(index, "no_person", "none", [np.zeros_like(r) for r in raws], None, subjects, 0,
-                        timings, [None] * len(images))
+                        timings, [None] * len(images), identities)
         masks = [smooth_silhouette(r, self.config.smoothing) if v in seen else np.zeros_like(r)
                  for v, r in enumerate(raws)]
         # each Observation's distance field serves every fit of the frame
@@ -215,27 +230,37 @@ class Tracker:
         view_ious = [None] * len(images)
         for v, fitted in zip(seen, best.masks or []):
             view_ious[v] = iou(fitted, masks[v])
-        return Step(index, status, mode, masks, best, subjects, restarts, timings, view_ious)
+        return Step(index, status, mode, masks, best, subjects, restarts, timings, view_ious, identities)
 
-    def _extract(self, images: list, priors: list) -> tuple[list, list]:
-        """Each view's raw silhouette and subject: the prior's component (the ``roi``'s in the
-        first view of the first frame); where the person left the prior, the frame's best
-        component without it."""
-        raws, subjects = [], []
+    def _extract(self, images: list, priors: list, masks=None) -> tuple[list, list, list]:
+        """Each view's raw silhouette, subject and identity state: the chosen person's pixels
+        among the foreground's blobs (:class:`~silpose.tracking.subject.SubjectTracker`: the
+        ``roi``'s blob in the first view of the first frame, then gated by the prior, colour
+        and motion; only the prior's pixels of a merged blob; nothing when lost)."""
+        raws, subjects, identities = [], [], []
         for v, (extractor, image, prior) in enumerate(zip(self.extractors, images, priors)):
             roi = self.roi if not self._fitted and v == 0 else None   # the user's box picks the subject
-            raw = extractor(image, roi=roi, prior=prior)
-            if extractor.last_info is None and prior is not None:    # the person moved off the prediction
-                raw = extractor.reselect()                            # the same frame's foreground, no prior
+            if masks is None:
+                extractor(image, roi=roi, prior=prior)
+                foreground = extractor.foreground_mask
+            else:
+                foreground = clean(np.asarray(masks[v] if not isinstance(masks, np.ndarray) else masks, bool),
+                                   extractor.morphology)
+            raw, state = self.identity[v].choose(foreground, image, prior, roi)
             raws.append(raw)
-            subjects.append(extractor.last_info)
-        return raws, subjects
+            subjects.append(_subject(raw, state))
+            identities.append(state)
+        return raws, subjects, identities
 
     def _judge(self, index: int, best: FitResult, *, recovered: bool) -> str:
         """The frame's status; a good fit joins the track, a failed one counts towards a restart."""
         if self.failed(best):
             self.failures_in_a_row += 1
-            if self.failures_in_a_row >= self.config.reinit_after:
+            # no fresh start (seconds of fits) while the subject is still followed: the next
+            # frames track on from the last good pose; only a long run of failures starts afresh
+            followed = any(t.state in ("tracking", "merged") for t in self.identity)
+            limit = self.config.reinit_after * (4 if followed else 1)
+            if self.failures_in_a_row >= limit:
                 self.lose()
             return "failed"
         self.failures_in_a_row = 0

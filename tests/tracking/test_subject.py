@@ -1,0 +1,83 @@
+"""The subject's identity: two walkers crossing, the tracked one kept (checked against the truth)."""
+
+import cv2
+import numpy as np
+
+from silpose.data import another_body
+from silpose.engine import Camera, draw_model, render_silhouette
+from silpose.engine.appearance import Appearance, bhattacharyya, colour_histogram
+from silpose.tracking.subject import SubjectConfig, SubjectTracker
+
+CAMERA = Camera.look_at((0, 1.5, 6.0), (0, 0.9, 0), width=240, height=160, fov_y_deg=50)
+
+
+def _walker(model, rest, x0, direction, z, k):
+    phi = 0.5 * k
+    x = model.pose(rest, root_tx=x0 + direction * 0.12 * k, root_tz=z, root_ry=direction * np.pi / 2,
+                   l_hip_x=0.35 * np.sin(phi), r_hip_x=-0.35 * np.sin(phi))
+    x[model.index["root_ty"]] -= model.mesh(x).vertices[:, 1].min()
+    return x
+
+
+def _grey(image):
+    """The other person wears grey: same shading, no hue."""
+    return cv2.cvtColor(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR)
+
+
+def test_two_walkers_crossing_keep_the_tracked_one():
+    model, rest = another_body(1, rings=8, segments=12)
+    background = np.full((160, 240, 3), (120, 60, 140), np.uint8)
+    follow = SubjectTracker(SubjectConfig(min_area=50))
+    states, kept_b = [], []
+    for k in range(24):
+        a = _walker(model, rest, -1.4, +1, 0.0, k)           # the subject, nearer, walking right
+        b = _walker(model, rest, 1.4, -1, -1.0, k)           # another person, behind, walking left
+        image = _grey(draw_model(model, b, CAMERA, background=background))          # other clothes
+        mask_a, mask_b = (render_silhouette(model, x, CAMERA) for x in (a, b))
+        image[mask_a] = draw_model(model, a, CAMERA, background=background)[mask_a]
+        foreground = mask_a | mask_b
+        prior = None
+        if k >= 2:   # the tracker's prediction: damped constant velocity from the last two poses
+            last, before = (_walker(model, rest, -1.4, +1, 0.0, k - d) for d in (1, 2))
+            prior = render_silhouette(model, last + 0.5 * (last - before), CAMERA)
+        roi = None
+        if k == 0:
+            ys, xs = np.nonzero(mask_a)
+            roi = (xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1)
+        kept, state = follow.choose(foreground, image, prior, roi)
+        states.append(state.state)
+        visible_b = mask_b & ~mask_a
+        kept_b.append((kept & visible_b).sum() / max(kept.sum(), 1))
+        assert kept.any() and (kept & mask_a).sum() / mask_a.sum() > 0.6     # on the subject every frame
+    assert "merged" in states                                                # they did cross
+    assert max(kept_b) < 0.2                                                 # never the other person
+
+
+def test_lost_when_only_someone_else_is_there():
+    img = np.zeros((60, 60, 3), np.uint8)
+    img[10:50, 10:20] = (0, 0, 200)
+    img[10:50, 40:50] = (200, 0, 0)
+    follow = SubjectTracker(SubjectConfig(min_area=50))
+    follow.choose(img.any(axis=2), img, roi=(5, 5, 20, 50))              # the red one
+    other = np.zeros_like(img)
+    other[10:50, 12:22] = (200, 0, 0)                                     # a blue one where red was
+    mask, state = follow.choose(other.any(axis=2), other)
+    assert state.state == "lost" and not mask.any()
+    back = np.zeros_like(img)
+    back[10:50, 30:40] = (0, 0, 200)                                      # red again, elsewhere
+    mask, state = follow.choose(back.any(axis=2), back)
+    assert state.state == "reacquired" and mask[:, 30:40].all(axis=1)[10:50].all()
+
+
+def test_appearance_distance_orders_colours():
+    img = np.zeros((10, 30, 3), np.uint8)
+    img[:, :10], img[:, 10:20], img[:, 20:] = (0, 0, 200), (0, 30, 200), (200, 0, 0)
+    parts = [np.zeros((10, 30), bool) for _ in range(3)]
+    for i, p in enumerate(parts):
+        p[:, 10 * i:10 * i + 10] = True
+    model = Appearance()
+    model.update(img, parts[0])
+    assert model.distance(img, parts[0]) == 0.0
+    assert model.distance(img, parts[1]) < model.distance(img, parts[2]) == 1.0
+    h = colour_histogram(img, parts[2])
+    assert np.isclose(bhattacharyya(h, h), 0.0) and np.isclose(h.sum(), 1.0)

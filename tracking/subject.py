@@ -1,0 +1,214 @@
+"""The subject's identity through a sequence: stay on the chosen person, say when lost.
+
+Background subtraction finds every moving thing; the tracker must fit only its
+person. :class:`SubjectTracker` picks that person's pixels from each frame's
+foreground with three cues, and a small state machine says what it did:
+
+- *where*: the predicted silhouette (the model rendered at the predicted pose)
+  and the last mask moved by the last motion — a candidate blob must overlap
+  them or have its centre near theirs;
+- *what*: a colour histogram of the subject (:class:`~silpose.engine.appearance.Appearance`),
+  updated only from frames where the subject was alone — a candidate whose
+  colours are far from it is somebody else;
+- *how much*: a blob far larger than the prediction, or with many pixels off
+  it or of colours the subject lacks, holds more than one person (a crossing,
+  a group): only its pixels near the prediction and of the subject's colours
+  (histogram back-projection) are kept.
+
+States, logged by the tracker with every frame:
+
+``tracking``  one blob, the subject alone;
+``merged``    the subject's blob is joined with another's: the pixels the
+              prediction and the colours explain are kept, the appearance is
+              not updated;
+``lost``      no blob passes the gates: nothing is fitted (never another
+              person silently);
+``reacquired`` after ``lost``, a blob with the subject's colours and size.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from silpose.engine.appearance import Appearance
+
+__all__ = ["SubjectConfig", "SubjectState", "SubjectTracker"]
+
+
+@dataclass(frozen=True)
+class SubjectConfig:
+    """Gates of a :class:`SubjectTracker`."""
+
+    min_area: int = 100              #: px; smaller blobs are nobody
+    min_overlap: float = 0.2         #: of the prediction a blob must cover ...
+    max_offset: float = 0.5          #: ... or its centre within this × the subject's height of the predicted one
+    max_colour: float = 0.55         #: Bhattacharyya distance above which a blob is someone else
+    reacquire_colour: float = 0.4    #: stricter, to take a blob back after a loss
+    merge_ratio: float = 1.5         #: a blob this × the expected area holds others too ...
+    merge_outside: float = 0.2       #: ... as does one with this fraction of its pixels off the grown
+    #: prediction or of colours the subject hardly has (a bin with under ``colour_floor`` of its histogram)
+    colour_floor: float = 0.01
+    merge_margin: float = 0.06       #: × height: the prediction is grown by this to keep a merged blob's pixels
+    area_range: tuple = (0.4, 2.5)   #: × the last area: sizes that can be the subject after a loss
+
+
+@dataclass(frozen=True)
+class SubjectState:
+    """What :meth:`SubjectTracker.choose` decided for one frame (logged in ``/fit``)."""
+
+    state: str                       # tracking, merged, lost, reacquired
+    candidates: int
+    colour: float | None             # Bhattacharyya distance of the kept blob to the appearance
+    overlap: float | None            # fraction of the prediction it covers
+    bbox: tuple | None
+    reason: str = ""                 # how the blob was chosen
+
+    def to_dict(self) -> dict:
+        return {"state": self.state, "candidates": self.candidates, "colour": self.colour,
+                "overlap": self.overlap, "bbox": None if self.bbox is None else list(self.bbox),
+                "reason": self.reason}
+
+
+class SubjectTracker:
+    """Follows one person's blob through the frames' foregrounds.
+
+    Examples
+    --------
+    >>> img = np.zeros((60, 60, 3), np.uint8); img[10:50, 10:20] = (0, 0, 200); img[10:50, 40:50] = (200, 0, 0)
+    >>> fg = img.any(axis=2)
+    >>> subject = SubjectTracker(SubjectConfig(min_area=50))
+    >>> mask, st = subject.choose(fg, img, roi=(35, 5, 20, 50))       # the blue one, on the right
+    >>> st.state, int(mask[:, 40:50].sum()), int(mask[:, 10:20].sum())
+    ('tracking', 400, 0)
+    """
+
+    def __init__(self, config: SubjectConfig = SubjectConfig()):
+        self.config = config
+        self.appearance = Appearance()
+        self.state = "new"
+        self._last = None                 # (mask, centroid, height, area) when last seen alone or merged
+        self._motion = np.zeros(2)
+
+    def choose(self, foreground: np.ndarray, image: np.ndarray, prior: np.ndarray | None = None,
+               roi=None) -> tuple[np.ndarray, SubjectState]:
+        """The subject's pixels among ``foreground``'s blobs, and the state.
+
+        ``roi`` ``(x, y, w, h)`` picks the subject on the first frame (else the
+        largest blob); ``prior`` is the predicted silhouette, joined with the
+        last mask moved by the last motion.
+        """
+        cfg = self.config
+        n, labels, stats, centroids = cv2.connectedComponentsWithStats(
+            np.ascontiguousarray(foreground, dtype=np.uint8), connectivity=8)
+        ids = [k for k in range(1, n) if stats[k, cv2.CC_STAT_AREA] >= cfg.min_area]
+        empty = np.zeros(foreground.shape, bool)
+        if self.state == "new" or self._last is None:
+            return self._first(labels, stats, ids, image, roi, empty)
+        expected = self._expected(prior)
+        if self.state == "lost":
+            return self._reacquire(labels, stats, centroids, ids, image, empty)
+        best, best_key = None, None
+        for k in ids:
+            blob = labels == k
+            overlap = float((blob & expected).sum()) / max(int(expected.sum()), 1)
+            offset = np.linalg.norm(centroids[k] - self._predicted_centroid(expected)) / self._last[2]
+            if overlap < cfg.min_overlap and offset > cfg.max_offset:
+                continue
+            key = (overlap, -offset)
+            if best_key is None or key > best_key:
+                best, best_key = (k, blob, overlap), key
+        if best is None:
+            return self._lose(len(ids), empty)
+        k, blob, overlap = best
+        grow = max(1, int(round(cfg.merge_margin * self._last[2])))
+        near = cv2.dilate(expected.view(np.uint8), np.ones((2 * grow + 1,) * 2, np.uint8)).view(bool)
+        area = int(stats[k, cv2.CC_STAT_AREA])
+        mine = self.appearance.likely(image, blob, cfg.colour_floor)
+        outside = area - int((blob & near & mine).sum())
+        merged = (area > cfg.merge_ratio * max(int(expected.sum()), self._last[3] * 0.5)
+                  or outside > cfg.merge_outside * area)
+        if merged:
+            blob = blob & near & mine
+        colour = self.appearance.distance(image, blob)
+        if colour > cfg.max_colour:
+            return self._lose(len(ids), empty, colour)
+        self.state = "merged" if merged else "tracking"
+        self._seen(blob, image, update=not merged)
+        reason = "largest overlap with prior" if prior is not None else "largest overlap with the last mask moved"
+        if merged:
+            reason += "; merged with others: only its pixels near the prediction and of the subject's colours"
+        return blob, SubjectState(self.state, len(ids), colour, overlap, _bbox(blob), reason)
+
+    # ------------------------------------------------------------------ states
+    def _first(self, labels, stats, ids, image, roi, empty):
+        if not ids:
+            return empty, SubjectState("lost", 0, None, None, None)
+        if roi is not None:
+            x, y, w, h = (int(v) for v in roi)
+            inside = labels[max(y, 0):y + h, max(x, 0):x + w]
+            score = {k: int((inside == k).sum()) for k in ids}
+            reason = f"largest overlap with roi {(x, y, w, h)}"
+        else:
+            score = {k: int(stats[k, cv2.CC_STAT_AREA]) for k in ids}
+            reason = "largest component"
+        k = max(ids, key=lambda k: (score[k], stats[k, cv2.CC_STAT_AREA]))
+        if score[k] == 0:
+            return empty, SubjectState("lost", len(ids), None, None, None)
+        blob = labels == k
+        self.state = "tracking"
+        self._seen(blob, image, update=True)
+        return blob, SubjectState("tracking", len(ids), 0.0, None, _bbox(blob), reason)
+
+    def _reacquire(self, labels, stats, centroids, ids, image, empty):
+        cfg = self.config
+        lo, hi = (r * self._last[3] for r in cfg.area_range)
+        scored = []
+        for k in ids:
+            if not lo <= stats[k, cv2.CC_STAT_AREA] <= hi:
+                continue
+            blob = labels == k
+            scored.append((self.appearance.distance(image, blob), k, blob))
+        if not scored or min(scored, key=lambda s: s[0])[0] > cfg.reacquire_colour:
+            return empty, SubjectState("lost", len(ids), None, None, None)
+        colour, k, blob = min(scored, key=lambda s: s[0])
+        self._motion = np.zeros(2)
+        self.state = "reacquired"
+        self._seen(blob, image, update=False)
+        self.state = "tracking"
+        return blob, SubjectState("reacquired", len(ids), colour, None, _bbox(blob),
+                                  "the subject's colours and size, after a loss")
+
+    def _lose(self, candidates, empty, colour=None):
+        self.state = "lost"
+        return empty, SubjectState("lost", candidates, colour, None, None)
+
+    # ------------------------------------------------------------------ pieces
+    def _seen(self, blob, image, *, update: bool):
+        ys, xs = np.nonzero(blob)
+        centroid = np.array([xs.mean(), ys.mean()])
+        if self._last is not None and self.state != "reacquired":
+            self._motion = centroid - self._last[1]
+        self._last = (blob, centroid, float(ys.max() - ys.min() + 1), int(blob.sum()))
+        if update:
+            self.appearance.update(image, blob)
+
+    def _expected(self, prior):
+        """Where the subject should be: the last mask moved by the last motion, with the prior
+        (so that a poor fit's prediction alone cannot lose the person)."""
+        dx, dy = (int(round(v)) for v in self._motion)
+        moved = np.roll(self._last[0], (dy, dx), axis=(0, 1))
+        if prior is not None and prior.any():
+            return moved | np.asarray(prior, bool)
+        return moved
+
+    def _predicted_centroid(self, expected):
+        ys, xs = np.nonzero(expected)
+        return np.array([xs.mean(), ys.mean()]) if xs.size else self._last[1] + self._motion
+
+
+def _bbox(mask: np.ndarray) -> tuple[int, int, int, int] | None:
+    x, y, w, h = cv2.boundingRect(mask.view(np.uint8))
+    return (int(x), int(y), int(w), int(h)) if w else None
