@@ -11,6 +11,8 @@ unless given ``--overwrite`` (:mod:`silpose.tracking.outputs`).
 from __future__ import annotations
 
 import argparse
+import contextlib
+import importlib
 import os
 import signal
 import sys
@@ -256,6 +258,47 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: What a command loads first, with the signals held: a Ctrl-C inside a C extension's
+#: initialisation (Taichi's) would be an ImportError, or lost. Default: the engine.
+_PRELOAD = {"log": ("cv2", "zstandard", "mcap.records")}
+#: The commands that initialise Taichi as they start, with the default arch (not bench: --arch).
+_TAICHI = ("track", "render", "smooth")
+
+
+def _load_kernels() -> None:
+    """Import every kernel module and initialise Taichi: Taichi's kernel decorator swallows a
+    Ctrl-C that comes while it runs (a bare ``except`` in its source inspection)."""
+    import pkgutil
+
+    from silpose import kernels
+
+    for info in pkgutil.iter_modules(kernels.__path__):
+        importlib.import_module(f"{kernels.__name__}.{info.name}")
+    kernels.runtime.ensure()
+
+
+@contextlib.contextmanager
+def _signals_held():
+    """Note SIGINT and SIGTERM in the block instead of raising there; raise on leaving it.
+
+    (Blocking them would not do: a signal sent to the process goes to a thread that does
+    not block it, BLAS's for one.)
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list[int] = []
+    before = {s: signal.signal(s, lambda signum, frame: got.append(signum))
+              for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, handler in before.items():
+            signal.signal(s, handler)
+    if got:
+        raise Terminated if got[0] == signal.SIGTERM else KeyboardInterrupt
+
+
 def _terminate(signum, frame) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)  # once: the log is being closed
     raise Terminated
@@ -276,12 +319,18 @@ def _one_line(exc: BaseException) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    in_main = threading.current_thread() is threading.main_thread()  # where signals can be handled
-    previous = signal.signal(signal.SIGTERM, _terminate) if in_main else None  # first of all
-    warnings.showwarning = _show_warning
-    warnings.simplefilter("default", UserWarning)  # each warning once
-    try:
-        args = build_parser().parse_args(argv)
+    previous = False
+    try:  # from the first line, so that Ctrl-C as the command starts is one line too
+        if threading.current_thread() is threading.main_thread():  # where signals can be handled
+            previous = signal.signal(signal.SIGTERM, _terminate)
+        warnings.showwarning = _show_warning
+        warnings.simplefilter("default", UserWarning)  # each warning once
+        with _signals_held():
+            args = build_parser().parse_args(argv)
+            for name in _PRELOAD.get(args.command, ("silpose.engine",)):
+                importlib.import_module(name)
+            if args.command in _TAICHI:
+                _load_kernels()
         return int(args.func(args) or 0)
     except KeyboardInterrupt as exc:
         terminated = isinstance(exc, Terminated)
@@ -294,7 +343,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"silpose: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     finally:
-        if in_main:
+        if previous is not False:
             signal.signal(signal.SIGTERM, previous)
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import atexit
+import contextlib
 import json
 import os
 import queue
@@ -191,7 +192,8 @@ class RunLog:
             self._write("/config", 0, 0, text.encode())
             self._flush()  # a crash from here on leaves a readable file, with its config
         except OSError as exc:
-            self._file.close()
+            with contextlib.suppress(OSError):  # closing flushes the buffer, and fails alike
+                self._file.close()
             raise self._write_error(exc) from exc
         self._finished = False
         self._error: BaseException | None = None
