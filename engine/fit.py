@@ -1,10 +1,13 @@
-"""``fit_frame``: the model fitted to one frame's silhouettes (paper sections 3–4).
+"""``fit_frame`` and ``fit_batch``: the model fitted to one frame's silhouettes (paper sections 3–4).
 
 The energy is f(x) = Σ_views Σ_terms e_term + f_p(x) (eq. 1 and section 3),
 minimised over the estimated parameters by the bound-constrained trust-region
 Levenberg–Marquardt of :mod:`optimizer`. Each silhouette's distance field is
 built once; every evaluation renders the model into the z-buffer, finds the
 visible nodes and triangles and sums the terms' gradients and Hessians.
+``fit_batch`` runs B such fits from B starts together, every step one
+batched evaluation of all running fits (one kernel launch per stage);
+``fit_frame`` is its one-start case.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from .body import BodyModel
 from .camera import Camera
 from .metrics import iou
 from .optimizer import Evaluation, minimize_batch
-from .prior import SIGMA_REFERENCE, non_penetration, reference_pull, rest_prior
+from .prior import SIGMA_REFERENCE, non_penetrations, reference_pull, rest_prior
 
 
 #: Default ``ptol`` of :func:`fit_frame`, pixels: a step that moves no node of
@@ -241,10 +244,11 @@ class _Energy:
                 contributions[b] += terms.items()
                 points[b].append(np.where(view.projection.in_front[:, None], view.projection.xy, 0.0))
                 rasters[b].append(view.raster)
+        if priors["penetration"]:
+            for b, term in enumerate(non_penetrations(model, xs, kins, cols)):
+                contributions[b].append(("penetration", term))
         out = []
-        for b, (x, kin, m) in enumerate(zip(xs, kins, members)):
-            if priors["penetration"]:
-                contributions[b].append(("penetration", non_penetration(model, x, kin, cols)))
+        for b, (x, m) in enumerate(zip(xs, members)):
             if priors["reference"] is not None:
                 contributions[b].append(("reference", reference_pull(x, priors["reference"][m], cols,
                                                                      priors["reference_sigma"])))

@@ -11,7 +11,9 @@ Every term is a function ``term(view, obs, sigma) -> Term`` of
 and returns its energy with the gradient and (Gauss–Newton) Hessian over the
 estimated parameters. Each term is scaled by ``1/(2σ²)`` with its own σ.
 :func:`evaluate` computes several terms at once, with one kernel launch for
-all the sums they need through the node Jacobians.
+all the sums they need through the node Jacobians; :func:`evaluate_batch`
+does so for the views of B poses (:func:`view_models`: one launch per stage
+for all of them; the fields sampled at every pose's nodes in one launch).
 
 Terms (``TERMS``):
 

@@ -61,21 +61,33 @@ def sphere_tree(model: BodyModel, params):
 
 def non_penetration(model: BodyModel, params, kin: Kinematics, columns, sigma=SIGMA_PENETRATION) -> Term:
     """(1/2σ²) Σ max(0, r_a + r_b − |c_a − c_b|)² over sphere pairs of unjoined parts."""
+    return non_penetrations(model, [params], [kin], columns, sigma)[0]
+
+
+def non_penetrations(model: BodyModel, params, kinematics, columns, sigma=SIGMA_PENETRATION) -> list[Term]:
+    """:func:`non_penetration` at B parameter vectors (their shapes alike: one sphere tree), the
+    spheres placed and the pairs tested for all at once; derivatives only where parts meet."""
     columns = np.asarray(columns)
-    local, radii, owner, a, b = sphere_tree(model, params)
-    c = np.einsum("sij,sj->si", kin.rotation[owner], local) + kin.origin[owner]
-    diff = c[a] - c[b]
-    dist = np.linalg.norm(diff, axis=1)
-    depth = radii[a] + radii[b] - dist
-    hit = depth > 0
-    k = columns.size
-    if not hit.any():
-        return Term.zero(k)
-    a, b, depth, u = a[hit], b[hit], depth[hit], diff[hit] / np.maximum(dist[hit], 1e-12)[:, None]
-    dC = model.point_jacobians(kin, c, owner, columns)              # (S, 3, K)
-    dd = -np.einsum("pi,pik->pk", u, dC[a] - dC[b])                 # ∂depth/∂x
+    local, radii, owner, a, b = sphere_tree(model, params[0])
+    if any(sphere_tree(model, x)[0] is not local for x in params[1:]):    # other shapes: one by one
+        return [non_penetrations(model, [x], [kin], columns, sigma)[0] for x, kin in zip(params, kinematics)]
+    rotation = np.stack([kin.rotation for kin in kinematics])[:, owner]
+    centre = np.einsum("bsij,sj->bsi", rotation, local) + np.stack([kin.origin for kin in kinematics])[:, owner]
+    diff = centre[:, a] - centre[:, b]
+    dist = np.linalg.norm(diff, axis=2)
+    depths = radii[a] + radii[b] - dist
     w = 1.0 / (2 * sigma * sigma)
-    return Term(w * float((depth**2).sum()), 2 * w * dd.T @ depth, 2 * w * dd.T @ dd)
+    out = []
+    for kin, c, d, dv, depth in zip(kinematics, centre, dist, diff, depths):
+        hit = depth > 0
+        if not hit.any():
+            out.append(Term.zero(columns.size))
+            continue
+        i, j, depth, u = a[hit], b[hit], depth[hit], dv[hit] / np.maximum(d[hit], 1e-12)[:, None]
+        dC = model.point_jacobians(kin, c, owner, columns)              # (S, 3, K)
+        dd = -np.einsum("pi,pik->pk", u, dC[i] - dC[j])                 # ∂depth/∂x
+        out.append(Term(w * float((depth**2).sum()), 2 * w * dd.T @ depth, 2 * w * dd.T @ dd))
+    return out
 
 
 def reference_pull(params, reference, columns, sigma=SIGMA_REFERENCE, *, only=None) -> Term:

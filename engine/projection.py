@@ -88,6 +88,7 @@ def project_models(model: BodyModel, params, camera: Camera, *, columns=None, ja
         return [ModelProjection(verts[b], xy[b], depth[b], front[b], None, cols) for b in range(len(xs))]
     shape = np.flatnonzero((cols >= model.shape_slice.start) & (cols < model.shape_slice.stop))
     batch = (verts.reshape(-1, 3), C.reshape(-1, 2, 3))
+    twist_matrices = art.twist_matrix(twists)       # (B, G, 6, K), every member's at once
     out = []
     for b, (x, kin) in enumerate(zip(xs, kins)):
         extra = None
@@ -100,7 +101,7 @@ def project_models(model: BodyModel, params, camera: Camera, *, columns=None, ja
             full = articulated(b, True)[4] if J is None else J[b]
             return full if extra is None else full + extra
 
-        factors = NodeJacobian(verts[b], C[b], model.vertex_part, lambda kin=kin: art.twist_matrix(kin.twists),
+        factors = NodeJacobian(verts[b], C[b], model.vertex_part, lambda b=b: twist_matrices[b],
                                extra=extra, dense=dense_jacobian, batch=(*batch, b * model.n_nodes))
         out.append(ModelProjection(verts[b], xy[b], depth[b], front[b], factors, cols))
     return out

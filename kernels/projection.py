@@ -123,15 +123,18 @@ class Articulation:
         return motion.take(self.twist, -2).sum(-2)
 
     def twist_matrix(self, twists) -> np.ndarray:
-        """(G, 6, K) T_g: the summed twist (ω, v0) that moves group g, per column (0 where none).
+        """(..., G, 6, K) T_g: the summed twist (ω, v0) that moves group g, per column (0 where none),
+        from ``twists`` (..., 6, T).
 
         A point p of group g then has ∂p/∂θ_k = ω_k × p + v_k, the columns of T_g."""
         G, width = self.column.shape
-        summed = self.slot_twists(twists).reshape(G, width - 1, 6)
+        summed = self.slot_twists(twists)
+        lead = summed.shape[:-2]
+        summed = summed.reshape(*lead, G, width - 1, 6)
         g, j = np.nonzero(np.arange(width - 1) < self.column[:, :1])
-        T = np.zeros((G, max(self.n_columns, 1), 6))
-        T[g, self.column[g, 1 + j]] = summed[g, j]
-        return T[:, :self.n_columns].transpose(0, 2, 1).copy()
+        T = np.zeros((*lead, G, max(self.n_columns, 1), 6))
+        T[..., g, self.column[g, 1 + j], :] = summed[..., g, j, :]
+        return np.ascontiguousarray(np.swapaxes(T[..., :self.n_columns, :], -1, -2))
 
 
 def articulation(point_group, twist_group, moves, twist_column=None, n_columns=None) -> Articulation:

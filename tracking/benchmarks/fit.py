@@ -25,7 +25,7 @@ import numpy as np
 from silpose.engine import BodyModel, Camera, fit_frame, iou, project_model, render_silhouette, search_frame
 from silpose.engine import likelihood as lk
 from silpose.engine.optimizer import Evaluation
-from silpose.engine.prior import SIGMA_PENETRATION, non_penetration, sphere_tree
+from silpose.engine.prior import SIGMA_PENETRATION, non_penetrations, sphere_tree
 from silpose.kernels import rasterize
 from silpose.tracking.bench import Skip, compare, suite
 from silpose.tracking.benchmarks.basin import perturbed_start, targets
@@ -61,8 +61,8 @@ def evaluate_batch(model: BodyModel, cam: Camera, obs: lk.Observation, xs, cols)
     views = lk.view_models(model, xs, cam, cols, kins)
     sums = lk.evaluate_batch(views, obs, {"area": (lk.SIGMA["area"], {}), "attraction": (lk.SIGMA["attraction"], {})})
     out = []
-    for x, kin, terms in zip(xs, kins, sums):
-        terms = (*terms.values(), non_penetration(model, x, kin, cols))
+    for terms, penetration in zip(sums, non_penetrations(model, xs, kins, cols)):
+        terms = (*terms.values(), penetration)
         out.append(Evaluation(sum(t.energy for t in terms), sum(t.gradient for t in terms),
                               sum(t.hessian for t in terms)))
     return out
