@@ -29,7 +29,9 @@ import weakref
 import numpy as np
 
 from .body import BodyModel
+from .camera import Camera
 from .fit import FitResult, _observation, _views, fit_batch
+from .likelihood import Observation
 
 #: Default inflation of the standard deviations sqrt(diag H⁻¹)-like of the samples.
 SCALE = 8.0
@@ -51,8 +53,9 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
         Starts per round: the kinematic flips of the current best (one per
         limb whose flip moves its end by more than 2 cm), the rest drawn from
         N(x*, scale² H⁻¹). All are fitted together for ``screen_iterations``
-        on a coarser mesh of the same body (:func:`screening_model`, one
-        :func:`~silpose.engine.fit.fit_batch`); the ``keep`` lowest (default
+        on a coarser mesh of the same body (:func:`screening_model`) in the
+        views at half resolution (:func:`half_resolution`), one
+        :func:`~silpose.engine.fit.fit_batch`; the ``keep`` lowest (default
         ``hypotheses // 16``, at least 4) go on for ``refine_iterations`` on
         ``model`` itself (a second one).
     rounds : int
@@ -100,6 +103,7 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
     observations = [_observation(c, s) for c, s in zip(cams, sils)]
     rng = np.random.default_rng(seed)
     coarse = screening_model(model)
+    halves = [half_resolution(o) for o in observations]
     best = fit_batch(model, cams, observations, [init], **options)[0]
     start = fit_batch(model, cams, observations, [init], **{**options, "max_iterations": 0})[0]   # H there
     tried, found, other, spread, stale = 1, [best], start, scale, 0
@@ -108,9 +112,10 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
         starts = kinematic_flips(model, best.params, cams[0].center)[:hypotheses] if flips else []
         n = hypotheses - len(starts)
         share = n // 4 if other is not None and other.hessian is not None else 0
-        starts += covariance_samples(model, best, n - share, spread, rng, cols)
+        starts += covariance_samples(model, best, n - share, spread, rng, cols, chains=True)
         starts += covariance_samples(model, other, share, spread, rng, cols)
-        screened = fit_batch(coarse, cams, observations, starts, **{**options, "max_iterations": screen_iterations})
+        screened = fit_batch(coarse, [o.camera for o in halves], halves, starts,
+                             **{**options, "max_iterations": screen_iterations})
         screened.sort(key=lambda r: r.energy)
         kept = [r.params for r in screened[:keep or max(4, hypotheses // 16)]]
         results = fit_batch(model, cams, observations, kept, **{**options, "max_iterations": refine_iterations})
@@ -131,6 +136,18 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
     return best
 
 
+def half_resolution(observation: Observation) -> Observation:
+    """The view at half the resolution (each 2 × 2 block of pixels one, set when two or more of
+    them are), for screening: a quarter of the pixels to rasterise and to explain."""
+    cam, mask = observation.camera, observation.silhouette
+    h, w = cam.height // 2, cam.width // 2
+    if h < 16 or w < 16:
+        return observation
+    half = Camera(cam.fx / 2, cam.fy / 2, (cam.cx - 0.5) / 2, (cam.cy - 0.5) / 2, w, h, cam.R, cam.t, cam.near)
+    blocks = mask[:2 * h, :2 * w].reshape(h, 2, w, 2).sum(axis=(1, 3))
+    return Observation(half, blocks >= 2)
+
+
 def screening_model(model: BodyModel) -> BodyModel:
     """The same body (parts, parameters, estimated set) on a mesh of half the rings and segments
     (at least 6 × 8): about a quarter of the nodes and triangles, for ranking hypotheses."""
@@ -146,12 +163,16 @@ def screening_model(model: BodyModel) -> BodyModel:
 _SCREENING: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def covariance_samples(model: BodyModel, result: FitResult, n: int, scale: float, rng, columns=None) -> list:
+def covariance_samples(model: BodyModel, result: FitResult, n: int, scale: float, rng, columns=None, *,
+                       chains: bool = False) -> list:
     """``n`` starts x* + δ, δ ~ N(0, scale² H⁻¹) over the estimated parameters, capped and clipped.
 
     H is the fit's Gauss–Newton Hessian (:attr:`FitResult.hessian`); its
     eigenvalues are floored at 1e-6 of the largest so that directions the
-    energy does not see still get a finite (capped) spread.
+    energy does not see still get a finite (capped) spread. With ``chains``,
+    sample i moves only the parameters of chain i mod C of :func:`chains`
+    (an arm, a leg, the spine and neck, the root) and keeps the rest: a
+    refinement then need not repair the whole body to keep one good move.
     """
     if n <= 0:
         return []
@@ -160,6 +181,9 @@ def covariance_samples(model: BodyModel, result: FitResult, n: int, scale: float
     eig, V = np.linalg.eigh(0.5 * (H + H.T))
     eig = np.maximum(eig, 1e-6 * max(eig.max(initial=0.0), 1e-12))
     delta = (rng.standard_normal((n, cols.size)) * (scale / np.sqrt(eig))) @ V.T
+    if chains:
+        groups = [g for g in (np.isin(cols, c) for c in chain_parameters(model)) if g.any()]
+        delta *= np.array([groups[i % len(groups)] for i in range(n)])
     cap = np.where(cols < 3, MAX_SHIFT, MAX_TURN)
     lo, hi = model.limits
     out = []
@@ -168,6 +192,22 @@ def covariance_samples(model: BodyModel, result: FitResult, n: int, scale: float
         x[cols] = np.clip(x[cols] + d, lo[cols], hi[cols])
         out.append(x)
     return out
+
+
+def chain_parameters(model: BodyModel) -> list[np.ndarray]:
+    """Parameter indices per chain: each limb (the subtree of a part hung from the pelvis or the
+    chest that has angles: arms, legs), the spine and neck (the angles of the other parts), the root."""
+    children = {p.name: [q.name for q in model.parts if q.parent == p.name] for p in model.parts}
+
+    def subtree(name):
+        return [name] + [n for c in children[name] for n in subtree(c)]
+
+    heads = [p.name for p in model.parts if p.parent in ("pelvis", "chest") and p.dofs and children[p.name]
+             and p.name not in ("abdomen", "neck")]
+    limbs_ = [[model.index[d.name] for n in subtree(h) for d in model.parts[model.part_index[n]].dofs] for h in heads]
+    used = {i for chain in limbs_ for i in chain}
+    spine = [model.index[d.name] for p in model.parts[1:] for d in p.dofs if model.index[d.name] not in used]
+    return [np.array(c) for c in limbs_] + [np.array(spine), np.arange(6)]
 
 
 def limbs(model: BodyModel) -> list[tuple[int, int]]:

@@ -3,8 +3,10 @@
 import numpy as np
 import pytest
 
-from silpose.engine import BodyModel, Camera, fit_frame, render_silhouette, search_frame
-from silpose.engine.search import covariance_samples, kinematic_flips, limbs
+from silpose.engine import BodyModel, Camera, fit_frame, iou, render_silhouette, search_frame
+from silpose.engine.likelihood import Observation
+from silpose.engine.search import (chain_parameters, covariance_samples, half_resolution, kinematic_flips,
+                                   limbs)
 
 
 @pytest.fixture(scope="module")
@@ -67,3 +69,17 @@ def test_search_finds_no_worse_than_the_fit_and_counts_its_hypotheses(model, cam
     assert res.runner_up == sorted(res.runner_up) and all(e > res.energy for e in res.runner_up)
     with pytest.raises(ValueError, match="hypotheses"):
         search_frame(model, camera, sil, init, hypotheses=0)
+
+
+def test_half_resolution_view_sees_the_same_body(model, camera):
+    x = model.pose(l_shoulder_x=0.9, r_knee=0.6)
+    half = half_resolution(Observation(camera, render_silhouette(model, x, camera)))
+    assert half.silhouette.shape == (camera.height // 2, camera.width // 2)
+    assert iou(half.silhouette, render_silhouette(model, x, half.camera)) > 0.9   # the camera scaled alike
+
+
+def test_chains_split_the_estimated_parameters(model):
+    chains = chain_parameters(model)
+    flat = np.concatenate(chains)
+    assert len(flat) == len(set(flat.tolist()))                     # disjoint
+    assert set(flat.tolist()) == set(np.flatnonzero(model.joint_mask).tolist())   # every angle and the root

@@ -21,6 +21,7 @@ import numpy as np
 
 from silpose.engine import BodyModel, Camera, fit_frame, iou, render_silhouette, search_frame, smooth_silhouette
 from silpose.data import another_body
+from silpose.engine.prior import non_penetration
 from silpose.tracking.bench import Row, suite
 from silpose.data import noisy
 
@@ -107,15 +108,22 @@ SEARCH_METHODS = {
 
 def random_trials(model: BodyModel, camera: Camera, n: int, start_deg: float, target_deg: float = TARGET_DEG):
     """``n`` trials ``(truth, silhouette, start)``: the same body, no silhouette noise, the target's
-    joints N(0, target_deg) from rest, the start's every joint N(0, start_deg) from the target's."""
+    joints N(0, target_deg) from rest, the start's every joint N(0, start_deg) from the target's.
+
+    Targets whose parts pass through each other (non-penetration energy above 0) are drawn
+    again: no body takes them, and the prior would rightly prefer another pose."""
     lo, hi = model.limits
     joints = slice(6, model.n_joint)
+    cols = np.flatnonzero(model.estimated)
     out = []
     for trial in range(n):
         rng = np.random.default_rng([trial, int(start_deg), 14])
-        truth = model.rest_pose()
-        truth[joints] += np.radians(target_deg) * rng.standard_normal(model.n_joint - 6)
-        truth = np.clip(truth, lo, hi)
+        while True:
+            truth = model.rest_pose()
+            truth[joints] += np.radians(target_deg) * rng.standard_normal(model.n_joint - 6)
+            truth = np.clip(truth, lo, hi)
+            if non_penetration(model, truth, model.kinematics(truth), cols).energy == 0.0:
+                break
         start = truth.copy()
         start[joints] += np.radians(start_deg) * rng.standard_normal(model.n_joint - 6)
         out.append((truth, render_silhouette(model, truth, camera), np.clip(start, lo, hi)))
