@@ -4,7 +4,9 @@
 file's records itself (:func:`~.scan.scan`), which needs no footer and skips
 what it cannot read: a truncated file gives every frame before the cut, a chunk
 that fails its CRC or its length costs its own frames only (the scan
-resynchronises on the next whole chunk), an exact copy of a chunk is read once.
+resynchronises on the next whole chunk), an exact copy of a chunk is skipped and
+so is any message of a frame already read whole (files order frames, and a
+frame's ``/fit`` is its last message).
 The frames lost are named by their indices (:attr:`LogReader.missing`): frames
 are logged in order, one ``/fit`` each, so a gap in the indices is a loss.
 Channel definitions come from the chunks (CRC-checked) and, for a chunk whose
@@ -116,7 +118,7 @@ class LogReader:
             chunked = spare.pop("chunked")
             schemas: dict[int, Schema] = {}
             channels: dict[int, Channel] = {}
-            expected, last = None, None  # the first frame's index, from /config; the last /fit's
+            expected, config, seen = None, False, set()  # the first frame's index, from /config
             for item in scan(buf):
                 if isinstance(item, Damage):
                     self.damage.append(item)
@@ -136,16 +138,14 @@ class LogReader:
                         ch = channels.get(rec.channel_id) or spare["channels"].get(rec.channel_id)
                         if ch is None:
                             continue
-                        if ch.topic == "/config" and last is None:
-                            expected = _first_index(rec.data)
-                        elif last is not None and rec.sequence <= last:
-                            continue  # a frame ends with its /fit: this is a stray copy
+                        if ch.topic == "/config":
+                            if config:
+                                continue
+                            config, expected = True, _first_index(rec.data)
+                        elif rec.sequence in seen:
+                            continue  # of a frame read whole (/fit is its last message): a copy
                         if ch.topic == "/fit":
-                            start = expected if last is None else last + 1
-                            if start is not None and rec.sequence > start:
-                                self.missing.append((start, rec.sequence - 1))
-                            last = rec.sequence
-                            self.frames_seen += 1
+                            seen.add(rec.sequence)
                         if topics is not None and ch.topic not in topics:
                             continue
                         sc = schemas.get(ch.schema_id) or spare["schemas"].get(ch.schema_id)
@@ -153,6 +153,7 @@ class LogReader:
                             self._schemas.setdefault(sc.name, sc)
                         yield LogMessage(ch.topic, sc.name if sc else "", sc.encoding if sc else "",
                                          ch.message_encoding, rec.sequence, rec.log_time, rec.data)
+        self.frames_seen, self.missing = len(seen), _gaps(sorted(seen), expected)
         if self.problem:
             warnings.warn(LogWarning(f"{self.path} is {'truncated' if self.truncated else 'damaged'}: "
                                      f"{self.problem}; read {self.frames_seen} frames"))
@@ -195,6 +196,18 @@ class LogReader:
 
 def _span(a: int, b: int) -> str:
     return str(a) if a == b else f"{a}-{b}"
+
+
+def _gaps(indices: list[int], first: int | None) -> list[tuple[int, int]]:
+    """The ``(first, last)`` runs absent from sorted ``indices``, from ``first`` if known."""
+    if not indices:
+        return []
+    runs, after = [], indices[0] if first is None or first > indices[0] else first
+    for i in indices:
+        if i > after:
+            runs.append((after, i - 1))
+        after = i + 1
+    return runs
 
 
 def _first_index(config: bytes) -> int | None:

@@ -90,8 +90,8 @@ def _parse(opcode: int, content: bytes):
         rec = Message.read(stream, len(content)) if opcode == Opcode.MESSAGE else _READERS[opcode](stream)
     except Exception as exc:
         raise _Bad(f"a record that does not parse ({type(exc).__name__})") from None
-    if opcode == Opcode.MESSAGE_INDEX and stream.count != len(content):
-        raise _Bad("a message index whose length disagrees")
+    if stream.count != len(content):  # writers pad nothing: padding is a length gone wrong
+        raise _Bad("a record whose length disagrees with its content")
     return rec
 
 
@@ -138,6 +138,8 @@ def _record(buf, pos: int, limit: int, open_chunks: bool) -> Record:
         if not ok or pos + 49 + n + struct.unpack_from("<Q", buf, pos + 41 + n)[0] != end:
             raise _Bad("a chunk whose sizes disagree")
         return Record(pos, end, opcode, [])
+    if opcode == FOOTER and bytes(buf[end:]) != MAGIC:
+        raise _Bad("a footer before the end of the file")
     return Record(pos, end, opcode, [_parse(opcode, bytes(buf[pos + 9:end]))])
 
 
@@ -189,6 +191,6 @@ def scan(buf, *, open_chunks: bool = True) -> Iterator[Record | Damage]:
                 continue
             seen.add(digest)
         yield rec
-        if rec.opcode == FOOTER and bytes(buf[rec.end:]) == MAGIC:
-            return  # the closing magic
+        if rec.opcode == FOOTER:
+            return  # then only the closing magic
         pos = rec.end
