@@ -138,7 +138,8 @@ class Camera:
 
         Examples
         --------
-        >>> cam = Camera.from_dict({"fx": 500, "fy": 500, "cx": 319.5, "cy": 239.5, "width": 640, "height": 480})
+        >>> cam = Camera.from_dict({"fx": 500, "fy": 500, "cx": 319.5, "cy": 239.5,
+        ...                         "width": 640, "height": 480})
         >>> float(cam.fx), cam.width
         (500.0, 640)
         """

@@ -149,16 +149,21 @@ def table(rows: list[Row]) -> str:
     return "\n".join(out)
 
 
-def run(names: list[str] | None = None, *, quick: bool = False, json_path: str | None = None,
-        echo: Callable[[str], None] = print) -> dict:
-    """Run the named suites (when ``None``, all but the :data:`OPT_IN` ones), print the
-    table, optionally write JSON."""
+def chosen(names: list[str] | None) -> list[str]:
+    """The suites to run: ``names`` (checked), else every suite but the :data:`OPT_IN` ones."""
     discover()
     unknown = sorted(set(names or []) - set(SUITES))
     if unknown:
         raise ValueError(f"unknown bench suite(s) {unknown}; available: {sorted(SUITES)}")
+    return list(names) if names else [n for n in SUITES if n not in OPT_IN]
+
+
+def run(names: list[str] | None = None, *, quick: bool = False, json_path: str | None = None,
+        echo: Callable[[str], None] = print) -> dict:
+    """Run the named suites (when ``None``, all but the :data:`OPT_IN` ones), print the
+    table, optionally write JSON."""
     rows: list[Row] = []
-    for name in names or [n for n in SUITES if n not in OPT_IN]:
+    for name in chosen(names):
         echo(f"# suite {name}{' (quick)' if quick else ''}")
         got = [row for fn in SUITES[name] for row in fn(quick)]
         echo(table(got))

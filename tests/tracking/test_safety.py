@@ -25,6 +25,7 @@ from mcap.reader import make_reader
 from silpose.engine import BodyModel, Camera
 from silpose.errors import UserError
 from silpose.kernels.fmm import distance_transform
+from silpose.tracking import bench
 from silpose.tracking.cli import main
 from silpose.tracking.log import LogWarning, LogWriteError, RunLog, log_summary, read_log
 from silpose.tracking.outputs import check_outputs, lock_output
@@ -283,7 +284,8 @@ def test_9_a_mesh_node_at_the_camera_centre_is_named(tmp_path, capsys):
 def test_9_unsupported_image_extensions_are_one_line(tmp_path, capsys):
     mask = tmp_path / "mask.png"
     cv2.imwrite(str(mask), np.pad(np.full((20, 10), 255, np.uint8), 10))
-    for argv in (["render", "-o", str(tmp_path / "x.foo")], ["smooth", str(mask), "-o", str(tmp_path / "x.foo")]):
+    foo = str(tmp_path / "x.foo")
+    for argv in (["render", "-o", foo], ["smooth", str(mask), "-o", foo]):
         assert main(argv) == 2
         one_line_error(capsys, "'.foo'")
     assert not (tmp_path / "x.foo").exists()
@@ -345,3 +347,11 @@ def test_9_a_video_that_claims_more_frames_warns_how_many_were_read(tmp_path):
     assert len(source) == 20  # as the container says
     with pytest.warns(UserWarning, match="claims 20 frames but ends after 10: read 10 of the 20"):
         assert len(list(source)) == 10
+
+
+# ----------------------------------------------------------------------------- the soak
+def test_the_soak_runs_only_when_named():
+    default = bench.chosen(None)  # finds the suites first
+    assert "soak" in bench.OPT_IN and "soak" not in default
+    assert set(default) == set(bench.SUITES) - bench.OPT_IN
+    assert bench.chosen(["soak"]) == ["soak"]
