@@ -143,6 +143,13 @@ def _record(buf, pos: int, limit: int, open_chunks: bool) -> Record:
     return Record(pos, end, opcode, [_parse(opcode, bytes(buf[pos + 9:end]))])
 
 
+def _identity(buf, rec: Record) -> bytes:
+    """What tells a chunk from any other: its times, sizes and CRC, or without a CRC its bytes."""
+    head = bytes(buf[rec.start:rec.start + 41])
+    has_crc = _CHUNK_HEAD.unpack_from(head, 9)[3] != 0
+    return head if has_crc else hashlib.blake2b(buf[rec.start:rec.end], digest_size=16).digest()
+
+
 def _landing(buf, pos: int, limit: int, open_chunks: bool) -> int | None:
     """The first offset from ``pos`` where a whole chunk, or the data section's end, starts."""
     while (m := _LANDING.search(buf, pos, limit)) is not None:
@@ -184,7 +191,7 @@ def scan(buf, *, open_chunks: bool = True) -> Iterator[Record | Damage]:
             pos = landing
             continue
         if rec.opcode == CHUNK:
-            digest = hashlib.blake2b(buf[rec.start:rec.end], digest_size=16).digest()
+            digest = _identity(buf, rec)
             if digest in seen:
                 yield Damage(rec.start, rec.end, "a copy of an earlier chunk")
                 pos = rec.end
