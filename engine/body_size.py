@@ -122,7 +122,8 @@ def _placed(model: BodyModel, params, camera: Camera, ground: np.ndarray) -> np.
     return x
 
 
-def estimate_body_size(model: BodyModel, camera: Camera, masks, poses) -> BodySize:
+def estimate_body_size(model: BodyModel, camera: Camera, masks, poses, *,
+                       height_scale: float | None = None) -> BodySize:
     """The person's height and width scales against ``model`` from silhouettes and poses of several frames.
 
     Parameters
@@ -137,6 +138,9 @@ def estimate_body_size(model: BodyModel, camera: Camera, masks, poses) -> BodySi
         An estimate of the pose in each frame (e.g. the tracker's fits); only
         the joint angles and heading matter, the root is moved to the
         observed feet.
+    height_scale : float, optional
+        Take the height as known (e.g. a camera self-calibrated from this
+        person with an assumed stature, which fixes it): only the width is measured.
 
     Returns
     -------
@@ -160,7 +164,7 @@ def estimate_body_size(model: BodyModel, camera: Camera, masks, poses) -> BodySi
         kept.append((mask, placed))
     if not heights:
         raise ValueError("no frame where the silhouette and the model both stand on the floor in view")
-    s = float(np.median(heights))
+    s = float(np.median(heights)) if height_scale is None else float(height_scale)
     big, rest = scaled_body(model, s)
     widths = []
     shape = big.shape_slice, big.proportion_slice

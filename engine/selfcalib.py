@@ -52,7 +52,7 @@ AVERAGE_HEIGHT = 1.70
 #: Field of view the focal length is weakly drawn to (it is unobservable for a level camera).
 DEFAULT_FOV_Y_DEG = 55.0
 #: Weight of that pull (per unit of log focal length, against head errors in pixels).
-FOCAL_PRIOR_WEIGHT = 1.0
+FOCAL_PRIOR_WEIGHT = 10.0
 #: Roll is drawn to 0: a degree of it costs as much as this many degrees' worth of pixels.
 ROLL_SIGMA_DEG = 1.0
 

@@ -27,6 +27,7 @@ from .outputs import check_outputs, inputs_of, paths_in
 from .log import Ellipsoid, FrameRecord, Joint, RunLog
 from .sources import Frame
 from .tracker import Step, Tracker, TrackerConfig
+from .walker import self_calibrate, whole_source
 
 __all__ = ["Run", "Summary", "Tally", "default_camera", "open_run", "record_frame", "resolve_camera",
            "resolve_cameras", "scene", "track", "view_names"]
@@ -35,8 +36,6 @@ __all__ = ["Run", "Summary", "Tally", "default_camera", "open_run", "record_fram
 BACKGROUND_SAMPLES = 25
 #: Rate of the background's slow update outside the foreground (per frame).
 BACKGROUND_UPDATE = 0.01
-#: Frames whose walker calibrates a camera when none is given.
-SELF_CALIBRATION_FRAMES = 30
 
 
 def default_camera(width: int, height: int, *, fov_y_deg: float = 55.0, eye=(0.0, 1.2, 5.0),
@@ -192,51 +191,13 @@ def _extractors(source, background, config: TrackerConfig, views: int) -> tuple[
         [source.background] if getattr(source, "background", None) is not None else None)
     if own is not None:
         return [SilhouetteExtractor(np.asarray(b), min_area=config.min_area) for b in own], "the source's own"
-    whole = _whole(source)       # sampled over the whole video, not only the frames tracked
+    whole = whole_source(source)       # sampled over the whole video, not only the frames tracked
     total = _length(whole)
     stride = max(1, total // BACKGROUND_SAMPLES) if total else 5
     extractors = [SilhouetteExtractor(min_area=config.min_area, update_rate=BACKGROUND_UPDATE).learn(
         (f.images[v] for f in whole), BACKGROUND_SAMPLES, stride) for v in range(views)]
     where = "the whole source" if whole is not source else "the frames tracked"
     return extractors, f"{extractors[0].describe()}; sampled over {where}"
-
-
-def _whole(source):
-    """The whole video or folder a (single-view) source reads part of; else the source itself."""
-    from .sources import FolderSource, VideoSource
-
-    if type(source) in (VideoSource, FolderSource):
-        return type(source)(source.path)
-    return source
-
-
-def self_calibrate(source, extractor: SilhouetteExtractor, roi, model: BodyModel,
-                   frames: int = SELF_CALIBRATION_FRAMES):
-    """The camera from the chosen walker's head and foot points over the first ``frames``
-    frames (:func:`~silpose.engine.selfcalib.calibrate_from_walker`), the walker taken
-    as tall as ``model``; None when too few frames show the walker."""
-    from silpose.engine.selfcalib import calibrate_from_walker, head_foot
-
-    from .subject import SubjectConfig, SubjectTracker
-
-    follow = SubjectTracker(SubjectConfig(min_area=extractor.min_area))
-    heads, feet = [], []
-    for k, frame in zip(range(frames), source):
-        if frame.mask is None:
-            extractor(frame.image)
-        foreground = extractor.foreground_mask if frame.mask is None else frame.mask
-        mask, state = follow.choose(foreground, frame.image, None, roi if k == 0 else None)
-        points = head_foot(mask) if state.state == "tracking" else None
-        if points is not None:
-            heads.append(points[0])
-            feet.append(points[1])
-    if len(heads) < 4:
-        return None
-    stature = float(np.ptp(model.mesh(model.rest_pose()).vertices[:, 1]))
-    try:
-        return calibrate_from_walker(heads, feet, *source.size, person_height=stature)
-    except ValueError:
-        return None
 
 
 def _metadata(source, model: BodyModel, cameras: list, config: TrackerConfig, **run) -> dict:
@@ -292,6 +253,7 @@ def open_run(source, *, frames: int | None = None, start: int = 0, init=None, ca
     if init is not None and not isinstance(init, np.ndarray):
         init = model.load_pose(init)
     tracker = Tracker(model, cameras, extractors, config=config, init=init, roi=roi)
+    tracker.height_known = calibration is not None   # its scale came from the model's stature
     metadata = _metadata(source, model, cameras, config, start=start, frames=frames, roi=roi,
                          init="given" if init is not None else "automatic", background=background_note,
                          self_calibration=None if calibration is None else calibration.to_dict())
@@ -356,6 +318,7 @@ def _fit_dict(step: Step, time_s: float, model: BodyModel, names: list[str]) -> 
         "iou": _number(res.iou) if res else None, "mode": step.mode, "restarts": step.restarts,
         "subject": subject, "views": views, "timings_ms": dict(step.timings_ms),
         "identity": step.identities[0].to_dict() if step.identities else None,
+        "body_size": step.body_size,
     }
 
 
@@ -499,6 +462,7 @@ def track(source, output, *, frames: int | None = None, start: int = 0, init=Non
                 got = time.perf_counter()
                 step = run.tracker.step(frame.index, frame.images,
                                         None if frame.mask is None else [frame.mask])
+                run.model = run.tracker.model          # the person's own size, once measured
                 with_images = log.images and log.frames_written % log.image_every == 0
                 rec, errors = record_frame(run, frame, step, images=with_images)
                 log.write_frame(rec)

@@ -53,6 +53,8 @@ class SubjectConfig:
     colour_floor: float = 0.01
     merge_margin: float = 0.06       #: × height: the prediction is grown by this to keep a merged blob's pixels
     area_range: tuple = (0.4, 2.5)   #: × the last area: sizes that can be the subject after a loss
+    fragment_area: float = 0.3       #: pieces under this × the blob's area, ...
+    fragment_margin: float = 0.15    #: ... within its box grown by this × its height, are its own
 
 
 @dataclass(frozen=True)
@@ -132,6 +134,8 @@ class SubjectTracker:
                   or outside > cfg.merge_outside * area)
         if merged:
             blob = blob & near & mine
+        else:
+            blob = self._with_fragments(blob, labels, stats, k, near)
         colour = self.appearance.distance(image, blob)
         if colour > cfg.max_colour:
             return self._lose(len(ids), empty, colour)
@@ -157,7 +161,7 @@ class SubjectTracker:
         k = max(ids, key=lambda k: (score[k], stats[k, cv2.CC_STAT_AREA]))
         if score[k] == 0:
             return empty, SubjectState("lost", len(ids), None, None, None)
-        blob = labels == k
+        blob = self._with_fragments(labels == k, labels, stats, k, None)
         self.state = "tracking"
         self._seen(blob, image, update=True)
         return blob, SubjectState("tracking", len(ids), 0.0, None, _bbox(blob), reason)
@@ -186,6 +190,22 @@ class SubjectTracker:
         return empty, SubjectState("lost", candidates, colour, None, None)
 
     # ------------------------------------------------------------------ pieces
+    def _with_fragments(self, blob, labels, stats, k, near):
+        """``blob`` with the small pieces of the same person split off it (a thin shin opened
+        away, a pole in front): components under ``fragment_area`` × its area whose boxes lie
+        in its box grown by ``fragment_margin`` × its height, and that touch ``near`` if given."""
+        cfg = self.config
+        x, y, w, h = (int(v) for v in stats[k, :4])
+        m = cfg.fragment_margin * h
+        small = stats[:, cv2.CC_STAT_AREA] < cfg.fragment_area * stats[k, cv2.CC_STAT_AREA]
+        inside = ((stats[:, 0] >= x - m) & (stats[:, 0] + stats[:, 2] <= x + w + m)
+                  & (stats[:, 1] >= y - m) & (stats[:, 1] + stats[:, 3] <= y + h + m))
+        pieces = np.flatnonzero(small & inside)
+        pieces = pieces[pieces != 0]
+        if near is not None and pieces.size:
+            pieces = np.intersect1d(pieces, np.unique(labels[near]))
+        return blob | np.isin(labels, pieces) if pieces.size else blob
+
     def _seen(self, blob, image, *, update: bool):
         ys, xs = np.nonzero(blob)
         centroid = np.array([xs.mean(), ys.mean()])

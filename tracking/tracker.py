@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from silpose.engine import BodyModel, Camera, render_silhouette
+from silpose.engine.body_size import BodySize, estimate_body_size, scaled_body
 from silpose.engine.fit import FitResult, fit_frame
 from silpose.engine.likelihood import Observation
 from silpose.engine.metrics import iou
@@ -77,6 +78,8 @@ class TrackerConfig:
     reference_sigma_root_deg: float = 3.0   #: ... and per root rotation (heading and tilt change slowly)
     reference_sigma_m: float = 0.05         #: ... and in the root translation
     rest_prior: bool = True                 #: broad anatomical prior (keeps hidden limbs plausible)
+    body_size_frames: int = 8               #: good frames of the subject alone that measure its size (0: never)
+    body_size_range: tuple = (0.8, 1.2)     #: height scales adopted (outside: logged, not used)
 
 
 @dataclass
@@ -93,6 +96,7 @@ class Step:
     timings_ms: dict = field(default_factory=dict)
     view_ious: list = field(default_factory=list)  # per view, IoU of the kept fit (None where unseen)
     identities: list = field(default_factory=list)  # per view, the SubjectState (tracking, merged, lost, ...)
+    body_size: dict | None = None  # the size measured (and adopted) at this frame, if any
 
     @property
     def params(self) -> np.ndarray | None:
@@ -160,6 +164,11 @@ class Tracker:
         self.failures_in_a_row = 0
         self._fitted = False
         self.identity = [SubjectTracker(SubjectConfig(min_area=config.min_area)) for _ in self.cameras]
+        self.size: BodySize | None = None     # the person's size, once measured
+        #: the camera was calibrated from this person at the model's stature: only widths are measured
+        self.height_known = False
+        self._size_samples: list = []
+        self._seen_views: list = []
         self._rest = model.rest_pose()
         self._height = float(np.ptp(model.mesh(self._rest).vertices[:, 1]))
         sigma = np.full(len(model.param_names), config.reference_sigma_deg * D)
@@ -193,6 +202,7 @@ class Tracker:
         raws, subjects, identities = self._extract(images, priors, masks)
         lap("extract")
         seen = [v for v, s in enumerate(subjects) if s is not None and s.area >= self.config.min_area]
+        self._seen_views = seen
         if not seen or 0 not in seen and not tracking:  # the first view places the automatic start
             self.lose()
             return Step(index, "no_person", "none", [np.zeros_like(r) for r in raws], None, subjects, 0,
@@ -221,16 +231,52 @@ class Tracker:
             mode = "start"
             best = self.start(target, fits)
             restarts, recovered = 0, False
+        self._fitted = True
+        status = self._judge(index, best, recovered=recovered)
+        model = self.model
+        size = self._measure_size(status, masks[0], best.params, identities[0])   # once, timed as fit
+        if size is not None:
+            size = {**size.to_dict(), "adopted": self.model is not model, "height_known": self.height_known}
         distance = sum(r.timings.get("fields_ms", 0.0) for r in fits)
         lap("fit")
         timings["fit"] -= distance
         timings["distance"] = distance
-        self._fitted = True
-        status = self._judge(index, best, recovered=recovered)
         view_ious = [None] * len(images)
         for v, fitted in zip(seen, best.masks or []):
             view_ious[v] = iou(fitted, masks[v])
-        return Step(index, status, mode, masks, best, subjects, restarts, timings, view_ious, identities)
+        return Step(index, status, mode, masks, best, subjects, restarts, timings, view_ious, identities, size)
+
+    def _measure_size(self, status: str, mask: np.ndarray, params: np.ndarray, identity) -> BodySize | None:
+        """After ``body_size_frames`` good frames with the subject alone in the first view, the
+        person's size (:func:`~silpose.engine.body_size.estimate_body_size`, all those frames
+        together), measured once and adopted when within ``body_size_range``: the tracker's
+        model becomes the scaled body."""
+        n = self.config.body_size_frames
+        if not n or self.size is not None or status == "failed" or identity.state != "tracking" \
+                or 0 not in self._seen_views:
+            return None
+        self._size_samples.append((mask, params))
+        if len(self._size_samples) < n:
+            return None
+        masks, poses = zip(*self._size_samples)
+        try:
+            self.size = estimate_body_size(self.model, self.camera, masks, poses,
+                                           height_scale=1.0 if self.height_known else None)
+        except ValueError:
+            self._size_samples.clear()
+            return None
+        lo, hi = self.config.body_size_range
+        if lo <= self.size.height_scale <= hi and lo <= self.size.width_scale <= hi:
+            self.resize(*scaled_body(self.model, self.size.height_scale, self.size.width_scale))
+        return self.size
+
+    def resize(self, model: BodyModel, rest: np.ndarray) -> None:
+        """Track on with another body (same parameter layout): its shape and proportions
+        replace those of the good poses kept, the joint parameters stay."""
+        keep = ~model.joint_mask
+        self.good = deque([(i, np.where(keep, rest, x)) for i, x in self.good], maxlen=self.good.maxlen)
+        self.model, self._rest = model, rest.copy()
+        self._height = float(np.ptp(model.mesh(rest).vertices[:, 1]))
 
     def _extract(self, images: list, priors: list, masks=None) -> tuple[list, list, list]:
         """Each view's raw silhouette, subject and identity state: the chosen person's pixels
@@ -262,6 +308,10 @@ class Tracker:
             limit = self.config.reinit_after * (4 if followed else 1)
             if self.failures_in_a_row >= limit:
                 self.lose()
+            elif followed and np.all(np.isfinite(best.params)):
+                # the person is still there: predict from this fit, not from an ever older pose
+                # that the reference prior would hold the next fits to
+                self.good.append((index, best.params))
             return "failed"
         self.failures_in_a_row = 0
         self.good.append((index, best.params))

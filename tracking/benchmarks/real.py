@@ -72,21 +72,29 @@ def reference(path: Path, roi, start: int, frames: int) -> list[np.ndarray]:
 
 
 def judge(path: Path, log_path: Path, roi=ROI, start=START, frames=FRAMES) -> dict:
-    """IoU with the reference, frames on the chosen person, per frame."""
+    """Per frame: IoU of the logged pose (rendered with the logged camera and body size) with
+    the reference, whether the model is on the chosen person, and whether the reference blob
+    holds others too (its area over 1.6 × the median of the first five: a merge)."""
+    from mcap.reader import make_reader
+
     from silpose.engine import BodyModel, Camera, render_silhouette
+    from silpose.engine.body_size import scaled_body
     from silpose.engine.metrics import iou
     from silpose.tracking.log import read_log
-
-    from mcap.reader import make_reader
 
     truth = reference(path, roi, start, frames)
     with open(log_path, "rb") as fh:
         meta = next(json.loads(m.data) for _, _, m in make_reader(fh).iter_messages(topics=["/config"]))
     camera = Camera.from_dict(meta["camera"] if "camera" in meta else meta["cameras"][0])
     model = BodyModel.default()
-    ious, on = [], []
+    typical = float(np.median([b.sum() for b in truth[:5]]))
+    ious, on, merged = [], [], []
     for rec, blob in zip(read_log(log_path), truth):
         fit = rec.fit
+        if fit.get("body_size"):
+            model = scaled_body(BodyModel.default(), fit["body_size"]["height_scale"],
+                                fit["body_size"]["width_scale"])[0]
+        merged.append(bool(blob.sum() > 1.6 * typical))
         if not fit["params"]:
             ious.append(0.0)
             on.append(False)
@@ -96,7 +104,40 @@ def judge(path: Path, log_path: Path, roi=ROI, start=START, frames=FRAMES) -> di
         ys, xs = np.nonzero(mask)
         bx, by, bw, bh = cv2.boundingRect(blob.view(np.uint8))
         on.append(bool(xs.size) and bx <= xs.mean() <= bx + bw and by <= ys.mean() <= by + bh)
-    return {"ious": ious, "on_person": on}
+    return {"ious": ious, "on_person": on, "merged": merged}
+
+
+def save_overlays(log_path: Path, folder: Path, indices, *, width: int = 480, quality: int = 80) -> list[Path]:
+    """The logged overlays of ``indices`` as small JPEGs ``real-<index>.jpg`` in ``folder``."""
+    from silpose.tracking.log import read_log
+
+    out = []
+    for rec in read_log(log_path, images=True):
+        image = getattr(rec, "overlay", None)
+        if rec.index in indices and image is not None:
+            small = cv2.resize(image, (width, round(image.shape[0] * width / image.shape[1])),
+                               interpolation=cv2.INTER_AREA)
+            file = Path(folder) / f"real-{rec.index:03d}.jpg"
+            cv2.imwrite(str(file), small, [cv2.IMWRITE_JPEG_QUALITY, quality])
+            out.append(file)
+    return out
+
+
+def real_run_options() -> dict:
+    """The settings of the real-footage run.
+
+    A coarser mesh for a person about 90 px tall; fit budgets and thresholds for real
+    silhouettes, noisier than the demo's (the default ``retry_iou`` of 0.88 would
+    restart nearly every frame); a looser pull towards the prediction (60° per joint,
+    0.15 m), as a pedestrian at 10 fps moves further between frames than the demo's
+    walker at 25 fps.
+    """
+    from silpose.engine import BodyModel
+    from silpose.tracking.tracker import TrackerConfig
+
+    return {"config": TrackerConfig(max_iterations=15, restarts=1, retry_iou=0.7, iou_threshold=0.55,
+                                    reference_sigma_deg=60.0, reference_sigma_m=0.15),
+            "model": BodyModel.default(rings=8, segments=12)}
 
 
 @suite("real")
@@ -108,11 +149,13 @@ def bench_real(quick: bool) -> list[Row]:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "real.mcap"
         summary = track(str(path), out, start=START, frames=frames, roi=ROI, progress=False,
-                        image_every=10)
+                        image_every=10, **real_run_options())
         result = judge(path, out, frames=frames)
-    ious, on = result["ious"], result["on_person"]
+    ious, on, merged = result["ious"], result["on_person"], result["merged"]
+    alone = [v for v, m in zip(ious, merged) if not m] or [0.0]
     tracked = summary.frame_ms[1:] or summary.frame_ms
     accuracy = {"mean_iou": round(statistics.mean(ious), 3), "min_iou": round(min(ious), 3),
+                "mean_iou_alone": round(statistics.mean(alone), 3), "merged_frames": sum(merged),
                 "on_person": f"{sum(on)}/{len(on)}", "fps": round(1e3 * len(tracked) / sum(tracked), 2),
                 "fps_run": round(summary.fps, 3), "failures": summary.failures}
     return [Row("real", "vtest.avi frame (tracked)", "silpose", f"{frames} frames 768x576",
