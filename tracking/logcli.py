@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from typing import Iterable
@@ -104,40 +105,62 @@ def cmd_export(args) -> int:
 
 
 # ----------------------------------------------------------------------------- render
+def _tile(images: list):
+    """Images side by side, rows of ceil(sqrt(n)), the empty places black."""
+    import cv2
+    import numpy as np
+
+    cols = math.ceil(math.sqrt(len(images)))
+    h, w = images[0].shape[:2]
+    grid = np.zeros((h * math.ceil(len(images) / cols), w * cols, 3), np.uint8)
+    for k, img in enumerate(images):
+        r, c = divmod(k, cols)
+        grid[r * h:(r + 1) * h, c * w:(c + 1) * w] = cv2.resize(img, (w, h)) if img.shape[:2] != (h, w) else img
+    return grid
+
+
 def cmd_render(args) -> int:
     import cv2
     from tqdm import tqdm
 
-    from .log import log_summary, read_log
+    from .log import log_summary, read_log, view_topic
 
     check_outputs([args.output], [args.run], overwrite=args.overwrite)
     s = log_summary(args.run)
     counts = {c["topic"]: c["messages"] for c in s["channels"]}
-    n = counts.get("/overlay", 0)
+    views = [v.get("name") for v in (s["config"] or {}).get("views") or [{"name": "camera"}]]
+    if args.view != "all":
+        if args.view not in views:
+            raise UserError(f"{args.run} has no view {args.view!r} (views: {', '.join(views)})")
+        views = [args.view]
+    n = min(counts.get(view_topic(v, "overlay"), 0) for v in views)
     if not n:
-        raise UserError(f"{args.run} has no /overlay images (written with images off?)")
+        topics = ", ".join(view_topic(v, "overlay") for v in views)
+        raise UserError(f"{args.run} has no {topics} images (written with images off?)")
     span = s["time_span_s"][1] - s["time_span_s"][0]
     fps = args.fps or ((n - 1) / span if n > 1 and span > 0 else 25.0)  # plays in real time
     writer, size, written = None, None, 0
+    frames = zip(*(read_log(args.run, images=["overlay"], view=v) for v in views))
     try:
-        for f in tqdm(read_log(args.run, images=["overlay"]), total=s["frames"], desc="render",
-                      unit="frame", disable=None):
-            if f.overlay is None:
+        for fs in tqdm(frames, total=s["frames"], desc="render", unit="frame", disable=None):
+            if any(f.overlay is None for f in fs):
                 continue
+            picture = _tile([f.overlay for f in fs])
             if writer is None:
-                size = (f.overlay.shape[1], f.overlay.shape[0])
+                size = (picture.shape[1], picture.shape[0])
                 writer = cv2.VideoWriter(args.output, cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
                 if not writer.isOpened():
                     raise UserError(f"cannot write video {args.output!r}")
-            if (f.overlay.shape[1], f.overlay.shape[0]) != size:
-                raise UserError(f"frame {f.index}: overlay is {f.overlay.shape[1]}x{f.overlay.shape[0]}, "
+            if (picture.shape[1], picture.shape[0]) != size:
+                raise UserError(f"frame {fs[0].index}: overlay is {picture.shape[1]}x{picture.shape[0]}, "
                                 f"the first is {size[0]}x{size[1]}")
-            writer.write(f.overlay)
+            writer.write(picture)
             written += 1
     finally:
         if writer is not None:
             writer.release()
-    print(f"wrote {args.output} ({written} frames, {size[0]}x{size[1]}, {fps:.2f} fps)")
+    print(f"wrote {args.output} ({written} frames, {size[0]}x{size[1]}, {fps:.2f} fps, "
+          f"{'view ' + views[0] if len(views) == 1 else f'{len(views)} views tiled'})")
     return 0
 
 
@@ -214,8 +237,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="length unit of bvh (default cm) and trc (default mm)")
     q.add_argument("-o", "--output", metavar="FILE", help="output file; default standard output")
     q.add_argument("--overwrite", action="store_true", help="replace the output if it exists")
-    q = add("render", cmd_render, "an overlay video (mp4) from the /overlay images")
+    q = add("render", cmd_render, "an overlay video (mp4) from the logged overlay images")
     q.add_argument("-o", "--output", default="overlay.mp4", metavar="FILE.mp4")
+    q.add_argument("--view", default="all", metavar="NAME", help="the view drawn; default all, tiled")
     q.add_argument("--fps", type=float, help="frame rate; default from the frame times")
     q.add_argument("--overwrite", action="store_true", help="replace the output if it exists")
     q = add("plot", cmd_plot, "IoU, energies and timings over time, as an image")

@@ -24,7 +24,7 @@ from silpose.errors import UserError
 
 from .annotate import annotations, calibration, status_text
 from .outputs import check_outputs, inputs_of, paths_in
-from .log import Ellipsoid, FrameRecord, Joint, RunLog
+from .log import Ellipsoid, FrameRecord, Joint, RunLog, ViewRecord
 from .sources import Frame
 from .tracker import Step, Tracker, TrackerConfig
 from .walker import self_calibrate, whole_source
@@ -328,15 +328,24 @@ def record_frame(run: Run, frame: Frame, step: Step, *, images: bool) -> tuple[F
     time this took as the ``log`` stage."""
     clock = time.perf_counter()
     rec = FrameRecord(frame.index, frame.time_s, {})
-    if images:
-        rec.image, rec.silhouette = frame.image, step.silhouette
     res = step.result
-    mask = res.masks[0] if res is not None and step.view_ious[0] is not None else None  # the model's
     if res is not None:
         rec.parts, rec.joints = scene(run.model, step.params)
+    names = view_names(run.source)
+    fitted = iter(res.masks if res is not None and res.masks else ())  # the model's, in the views seen
+    text = status_text(frame.index, step.status, None if res is None else res.iou,
+                       None if res is None else res.energy)
+    for name, cam, image, silhouette, view_iou in zip(names, run.cameras, frame.images, step.silhouettes,
+                                                      step.view_ious):
+        view = ViewRecord(name, calibration=calibration(cam, frame_id=name))
+        mask = next(fitted) if view_iou is not None else None
         if images:
-            rec.overlay = draw_overlay(frame.image, run.model, step.params, run.camera,
-                                       silhouette=step.silhouette, mask=mask)
+            view.image, view.silhouette = image, silhouette
+            if res is not None:
+                view.overlay = draw_overlay(image, run.model, step.params, cam, silhouette=silhouette, mask=mask)
+            view.annotations = annotations(run.model, step.params, cam, mask=mask, silhouette=silhouette,
+                                           text=text)
+        rec.views.append(view)
     errors = None
     if run.truth is not None:
         x_true, j_true = run.truth(frame.index), run.source.truth_joints(frame.index)
@@ -346,14 +355,8 @@ def record_frame(run: Run, frame: Frame, step: Step, *, images: bool) -> tuple[F
         if step.result is not None:
             errors = rec.ground_truth["errors"] = pose_errors(run.model, step.params, run.camera,
                                                               x_true, j_true)
-    rec.calibration = calibration(run.camera)
-    if images:
-        text = status_text(frame.index, step.status, None if res is None else res.iou,
-                           None if res is None else res.energy)
-        rec.annotations = annotations(run.model, step.params, run.camera, mask=mask,
-                                      silhouette=step.silhouette, text=text)
     step.timings_ms["log"] = 1e3 * (time.perf_counter() - clock)
-    rec.fit = _fit_dict(step, frame.time_s, run.model, view_names(run.source))
+    rec.fit = _fit_dict(step, frame.time_s, run.model, names)
     return rec, errors
 
 

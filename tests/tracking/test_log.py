@@ -20,7 +20,7 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from silpose.tracking import log_summary, read_log
 from silpose.tracking.cli import main
-from silpose.tracking.log import QUEUED_FRAMES, FrameRecord, Joint, LogReader, Ellipsoid, RunLog
+from silpose.tracking.log import QUEUED_FRAMES, Ellipsoid, FrameRecord, Joint, LogReader, RunLog, ViewRecord
 
 PARAM_NAMES = ["root_tx", "root_ty", "root_tz", "knee_l"]
 
@@ -67,8 +67,8 @@ def make_record(i: int, rng, size=(48, 64)) -> FrameRecord:
     hip = root @ pose("z", 0.5, [0.1, -0.05, 0])
     knee = hip @ pose("x", -0.7 - 0.1 * i, [0, -0.45, 0])
     joints = [Joint("pelvis", None, root), Joint("hip_l", "pelvis", hip), Joint("knee_l", "hip_l", knee)]
-    return FrameRecord(index=i, time_s=i / 25, fit=make_fit(i, rng), image=image, silhouette=mask,
-                       overlay=image[:, ::-1].copy(), parts=parts, joints=joints,
+    view = ViewRecord(image=image, silhouette=mask, overlay=image[:, ::-1].copy())
+    return FrameRecord(index=i, time_s=i / 25, fit=make_fit(i, rng), views=[view], parts=parts, joints=joints,
                        ground_truth={"index": i, "param_names": PARAM_NAMES, "params": [0.0, 0.9, 0, i]})
 
 
@@ -90,8 +90,8 @@ def written(tmp_path, rng):
 EXPECTED_SCHEMAS = {
     "/config": ("silpose.Config", "jsonschema", "json"),
     "/camera/image": ("foxglove.CompressedImage", "protobuf", "protobuf"),
-    "/silhouette": ("foxglove.CompressedImage", "protobuf", "protobuf"),
-    "/overlay": ("foxglove.CompressedImage", "protobuf", "protobuf"),
+    "/camera/silhouette": ("foxglove.CompressedImage", "protobuf", "protobuf"),
+    "/camera/overlay": ("foxglove.CompressedImage", "protobuf", "protobuf"),
     "/model/scene": ("foxglove.SceneUpdate", "protobuf", "protobuf"),
     "/model/transforms": ("foxglove.FrameTransforms", "protobuf", "protobuf"),
     "/ground_truth": ("silpose.GroundTruth", "jsonschema", "json"),
@@ -135,11 +135,11 @@ def test_plain_mcap_reader_sees_every_channel_with_its_schema(written):
         img = by_topic["/camera/image"][i][1]
         assert (img.format, img.frame_id, img.timestamp.ToNanoseconds()) == ("jpeg", "camera", t)
         back = cv2.imdecode(np.frombuffer(img.data, np.uint8), cv2.IMREAD_COLOR)
-        assert np.abs(back.astype(int) - rec.image).mean() < 3
-        sil = by_topic["/silhouette"][i][1]
+        assert np.abs(back.astype(int) - rec.views[0].image).mean() < 3
+        sil = by_topic["/camera/silhouette"][i][1]
         assert sil.format == "png"
-        np.testing.assert_array_equal(cv2.imdecode(np.frombuffer(sil.data, np.uint8), 0) > 0, rec.silhouette)
-        assert by_topic["/overlay"][i][1].format == "jpeg"
+        np.testing.assert_array_equal(cv2.imdecode(np.frombuffer(sil.data, np.uint8), 0) > 0, rec.views[0].silhouette)
+        assert by_topic["/camera/overlay"][i][1].format == "jpeg"
 
         (entity,) = by_topic["/model/scene"][i][1].entities
         assert entity.frame_id == "world" and len(entity.spheres) == len(rec.parts)
@@ -173,8 +173,8 @@ def test_read_log_gives_the_records_back(written):
     for f, r in zip(frames, records):
         assert f.time_s == pytest.approx(r.time_s)
         assert f.fit == r.fit and f.ground_truth == r.ground_truth
-        np.testing.assert_array_equal(f.silhouette, r.silhouette)
-        assert f.image.shape == r.image.shape and f.overlay.shape == r.overlay.shape
+        np.testing.assert_array_equal(f.silhouette, r.views[0].silhouette)
+        assert f.image.shape == r.views[0].image.shape and f.overlay.shape == r.views[0].overlay.shape
     assert all(f.image is None for f in read_log(path))  # images only on request
 
 
@@ -201,9 +201,9 @@ def test_images_can_be_left_out_or_subsampled(tmp_path, rng):
             for i in range(7):
                 log.write_frame(make_record(i, rng))
         counts[images] = {c["topic"]: c["messages"] for c in log_summary(path)["channels"]}
-    assert not {"/camera/image", "/silhouette", "/overlay"} & set(counts[False])
+    assert not {"/camera/image", "/camera/silhouette", "/camera/overlay"} & set(counts[False])
     assert counts[False]["/fit"] == 7
-    assert counts[True]["/camera/image"] == counts[True]["/overlay"] == 3  # frames 0, 3, 6
+    assert counts[True]["/camera/image"] == counts[True]["/camera/overlay"] == 3  # frames 0, 3, 6
 
 
 def test_bad_records_are_refused_at_the_door(tmp_path, rng):
@@ -235,7 +235,7 @@ def test_not_an_mcap_file(tmp_path):
 
 
 # ----------------------------------------------------------------------------- the writer thread
-FRAME_TOPICS = ["/camera/image", "/silhouette", "/overlay", "/model/scene", "/model/transforms",
+FRAME_TOPICS = ["/camera/image", "/camera/silhouette", "/camera/overlay", "/model/scene", "/model/transforms",
                 "/ground_truth", "/fit"]
 
 
@@ -501,7 +501,7 @@ def test_cli_info_frames_export_plot_render(written, tmp_path, capsys):
     cap = cv2.VideoCapture(str(mp4))
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 6
     ok, frame = cap.read()
-    assert ok and frame.shape == records[0].overlay.shape
+    assert ok and frame.shape == records[0].views[0].overlay.shape
 
 
 def test_cli_render_without_overlays_is_a_user_error(tmp_path, rng, capsys):
@@ -509,7 +509,7 @@ def test_cli_render_without_overlays_is_a_user_error(tmp_path, rng, capsys):
     with RunLog(path, metadata={}, images=False) as log:
         log.write_frame(make_record(0, rng))
     assert main(["log", "render", str(path), "-o", str(tmp_path / "o.mp4")]) == 2
-    assert "no /overlay images" in capsys.readouterr().err
+    assert "no /camera/overlay images" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("content", [b"not an mcap file at all\n", b"\x89MCAP0\r\n" + b"\xff" * 40])

@@ -28,7 +28,8 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
 from silpose.tracking.cli import main
-from silpose.tracking.log import FrameRecord, LogError, LogReader, LogWarning, RunLog, log_summary, read_log
+from silpose.tracking.log import (FrameRecord, LogError, LogReader, LogWarning, RunLog, ViewRecord, log_summary,
+                                  read_log)
 
 FRAMES = 15
 FLUSH = 5  # frames per chunk; the /config chunk comes first
@@ -38,7 +39,7 @@ def record(i: int) -> FrameRecord:
     image = np.full((12, 16, 3), 10 * i, np.uint8)
     fit = {"index": i, "time_s": i / 25, "param_names": ["a", "b"], "params": [0.5 * i, -1.0 * i],
            "energy": 1.0 + i, "iterations": i, "status": "xtol", "iou": 0.9, "timings_ms": {"fit": 2.0}}
-    return FrameRecord(i, i / 25, fit, image=image, silhouette=image[:, :, 0] > 50, overlay=image,
+    return FrameRecord(i, i / 25, fit, [ViewRecord(image=image, silhouette=image[:, :, 0] > 50, overlay=image)],
                        ground_truth={"index": i, "param_names": ["a", "b"], "params": [0.0, 0.0]})
 
 

@@ -52,8 +52,10 @@ def quaternion(rot: np.ndarray) -> tuple[float, float, float, float]:
 
 
 
-def image_message(t: int, img: np.ndarray, fmt: str, *, jpeg_quality: int = 90) -> bytes:
-    """A ``foxglove.CompressedImage``: a bool mask as PNG, a BGR picture as JPEG."""
+def image_message(t: int, img: np.ndarray, fmt: str, *, frame_id: str = CAMERA_FRAME,
+                  jpeg_quality: int = 90) -> bytes:
+    """A ``foxglove.CompressedImage`` of the camera ``frame_id``: a bool mask as PNG, a BGR
+    picture as JPEG."""
     import cv2
 
     if fmt == "png":
@@ -63,7 +65,7 @@ def image_message(t: int, img: np.ndarray, fmt: str, *, jpeg_quality: int = 90) 
     if not ok:
         raise ValueError(f"cannot encode a {img.shape} image as {fmt}")
     msg = _classes()["foxglove.CompressedImage"](
-        frame_id=CAMERA_FRAME, data=buf.tobytes(), format=fmt)
+        frame_id=frame_id, data=buf.tobytes(), format=fmt)
     msg.timestamp.FromNanoseconds(t)
     return msg.SerializeToString()
 

@@ -31,7 +31,7 @@ from typing import Any, Callable, Iterable, Iterator, Sequence
 
 from silpose.errors import UserError
 
-from .schema import CHANNELS, IMAGE_TOPICS, JSON_SCHEMAS, LogFrame
+from .schema import CAMERA_FRAME, IMAGE_KINDS, JSON_SCHEMAS, LogFrame, channel
 
 __all__ = ["LogError", "LogMessage", "LogReader", "LogWarning", "read_log"]
 
@@ -167,7 +167,10 @@ class LogReader:
         LogError
             A message that is not what its channel holds in a run log, named.
         """
-        spec = CHANNELS.get(msg.topic)
+        try:
+            spec = channel(msg.topic)
+        except KeyError:  # not one of ours: decoded as it says, unchecked
+            spec = None
         where = f"{self.path}: {msg.topic} message of frame {msg.sequence}"
         if spec is not None and spec.encoding != msg.message_encoding:
             raise LogError(f"{where} is {msg.message_encoding or 'unencoded'}, not {spec.encoding}: "
@@ -269,7 +272,8 @@ def _decode_image(data: bytes, mask: bool = False) -> np.ndarray:
     return img > 127 if mask else img
 
 
-def read_log(path: str | os.PathLike, *, images: bool | Iterable[str] = False) -> Iterator[LogFrame]:
+def read_log(path: str | os.PathLike, *, images: bool | Iterable[str] = False,
+             view: str | None = None) -> Iterator[LogFrame]:
     """Yield the frames of a run log in order, as :class:`LogFrame` records.
 
     Parameters
@@ -277,9 +281,24 @@ def read_log(path: str | os.PathLike, *, images: bool | Iterable[str] = False) -
     path
         A ``.mcap`` file written by :class:`RunLog`, complete, truncated or damaged.
     images
-        Also decode ``/camera/image``, ``/silhouette`` (bool mask) and
-        ``/overlay`` where the frame has them (``True``), or only those named
+        Also decode the view's ``image``, ``silhouette`` (bool mask) and
+        ``overlay`` where the frame has them (``True``), or only those named
         (e.g. ``["overlay"]``), into the fields of the same names.
+    view
+        The view whose images are decoded (``/<view>/image``, ...); default the
+        run's first (``camera`` in a single-view run).
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> import numpy as np
+    >>> from silpose.tracking.log import FrameRecord, RunLog, ViewRecord
+    >>> path = os.path.join(tempfile.mkdtemp(), "run.mcap")
+    >>> fit = {"index": 0, "param_names": ["a"], "params": [0.5], "status": "xtol"}
+    >>> with RunLog(path, metadata={}) as log:
+    ...     _ = log.write_frame(FrameRecord(0, 0.0, fit, views=[ViewRecord(silhouette=np.eye(4, dtype=bool))]))
+    >>> [(f.index, f.fit["status"], int(f.silhouette.sum())) for f in read_log(path, images=["silhouette"])]
+    [(0, 'xtol', 4)]
 
     Notes
     -----
@@ -295,19 +314,26 @@ def read_log(path: str | os.PathLike, *, images: bool | Iterable[str] = False) -
         Not an MCAP file, or a message that does not fit its channel's schema.
     """
     reader = LogReader(path)
-    wanted = set(IMAGE_TOPICS) if images is True else set(images or ())
-    if wanted - set(IMAGE_TOPICS):
-        raise ValueError(f"unknown images {sorted(wanted - set(IMAGE_TOPICS))}; "
-                         f"choose from {', '.join(IMAGE_TOPICS)}")
-    return _frames(reader, {IMAGE_TOPICS[name]: name for name in wanted})
+    wanted = set(IMAGE_KINDS) if images is True else set(images or ())
+    if wanted - set(IMAGE_KINDS):
+        raise ValueError(f"unknown images {sorted(wanted - set(IMAGE_KINDS))}; "
+                         f"choose from {', '.join(IMAGE_KINDS)}")
+    if view is not None and (not view or "/" in view):
+        raise ValueError(f"view must be a view's name, got {view!r}")
+    return _frames(reader, wanted, view)
 
 
-def _frames(reader: LogReader, fields: dict[str, str]) -> Iterator[LogFrame]:
-    """Assemble frames from the messages; ``fields`` maps image topics to field names."""
-    topics = ["/fit", "/ground_truth", *fields]
+def _frames(reader: LogReader, kinds: set, view: str | None) -> Iterator[LogFrame]:
+    """Assemble frames from the messages, with the ``kinds`` of images of ``view`` (None:
+    the first of the run's ``/config``, which opens the file, else ``camera``)."""
+    fields = None if view is None else {f"/{view}/{k}": k for k in kinds}
     pending: dict[str, Any] = {}
     seq = None
-    for msg in reader.messages(topics):
+    for msg in reader.messages(None if kinds else ["/fit", "/ground_truth"]):
+        if fields is None:
+            views = (reader.decode(msg).get("views") or [{}]) if msg.topic == "/config" else [{}]
+            first = views[0].get("name") if isinstance(views[0], dict) else None
+            fields = {f"/{first or CAMERA_FRAME}/{k}": k for k in kinds}
         if msg.sequence != seq:
             pending, seq = {}, msg.sequence
         if msg.topic == "/fit":
@@ -315,6 +341,6 @@ def _frames(reader: LogReader, fields: dict[str, str]) -> Iterator[LogFrame]:
                            fit=reader.decode(msg), **pending)
         elif msg.topic == "/ground_truth":
             pending["ground_truth"] = reader.decode(msg)
-        else:
+        elif msg.topic in fields:
             img = reader.decode(msg)
-            pending[fields[msg.topic]] = _decode_image(img.data, msg.topic == "/silhouette")
+            pending[fields[msg.topic]] = _decode_image(img.data, fields[msg.topic] == "silhouette")

@@ -1,25 +1,32 @@
 """The run log's channels and their schemas, and the records written and read.
 
-Every channel a run log may hold is in :data:`CHANNELS` (topic, schema name,
-encoding); Foxglove's well-known protobuf schemas where one fits, JSON Schema
+Every channel a run log may hold is :func:`channel` of its topic (schema name,
+encoding): Foxglove's well-known protobuf schemas where one fits, JSON Schema
 for our own (:data:`FIT_SCHEMA`, ...). ``/fit`` is the last message of every
 frame, so a frame is present in a file exactly when its ``/fit`` message is.
-Images use frame_id ``camera``, the scene ``world``; ``/camera/calibration``
-(a :class:`Calibration` per frame, stamped like the images, as Foxglove pairs
-them) and the ``camera`` frame in ``/model/transforms`` place that camera in
-``world`` (whose parent ``floor`` is the same world with z up, for Foxglove's 3D
-panel), and ``/camera/annotations`` (:class:`Annotations`) draws on its images.
+
+Each camera (view) of a run has its own topics, ``/<view>/image``,
+``/<view>/silhouette``, ``/<view>/overlay``, ``/<view>/annotations`` and
+``/<view>/calibration`` (:data:`VIEW_CHANNELS`); a single-view run's view is
+called ``camera``. A view's name is also the frame_id of its images and its
+calibration (a :class:`Calibration` per frame, stamped like the images, as
+Foxglove pairs them), and its frame in ``/model/transforms`` places the camera
+in ``world`` (whose parent ``floor`` is the same world with z up, for
+Foxglove's 3D panel); ``/<view>/annotations`` (:class:`Annotations`) draws on
+its images. The scene is in ``world``. :data:`CHANNELS` lists a single-view
+run's channels.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
 
-__all__ = ["CAMERA_FRAME", "CHANNELS", "FAILURE_STATUSES", "FIT_SCHEMA", "IMAGE_TOPICS", "QUEUED_FRAMES",
-           "Annotations", "Calibration", "ChannelSpec", "Ellipsoid", "FrameRecord", "Joint", "LogFrame"]
+__all__ = ["CAMERA_FRAME", "CHANNELS", "FAILURE_STATUSES", "FIT_SCHEMA", "IMAGE_KINDS", "QUEUED_FRAMES",
+           "VIEW_CHANNELS", "Annotations", "Calibration", "ChannelSpec", "Ellipsoid", "FrameRecord", "Joint",
+           "LogFrame", "ViewRecord", "channel", "view_topic"]
 
 FIT_SCHEMA: dict = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
@@ -33,11 +40,11 @@ FIT_SCHEMA: dict = {
         "param_names": {"type": "array", "items": {"type": "string"}},
         "params": {"type": "array", "items": {"type": "number"},
                    "description": "fitted parameters, in the order of param_names (m, rad)"},
-        "energy": {"type": "number", "description": "final total energy"},
-        "terms": {"type": "object", "additionalProperties": {"type": "number"},
+        "energy": {"type": ["number", "null"], "description": "final total energy (null: no fit)"},
+        "terms": {"type": "object", "additionalProperties": {"type": ["number", "null"]},
                   "description": "final value of each energy term, by name"},
         "iterations": {"type": "integer"},
-        "lambda": {"type": "number", "description": "final Levenberg-Marquardt damping"},
+        "lambda": {"type": ["number", "null"], "description": "final Levenberg-Marquardt damping"},
         "status": {"type": "string",
                    "description": "e.g. xtol, ftol, max_iterations, recovered, failed, no_person"},
         "iou": {"type": ["number", "null"],
@@ -95,24 +102,62 @@ def protobuf_classes() -> dict:
 
 JSON_SCHEMAS = {s["title"]: s for s in (FIT_SCHEMA, GROUND_TRUTH_SCHEMA, CONFIG_SCHEMA)}
 
-CHANNELS: dict[str, ChannelSpec] = {c.topic: c for c in (
+#: The name of a single-view run's view: its topics' prefix and its images' frame_id.
+CAMERA_FRAME = "camera"
+#: Each view's channels, by kind: (schema, encoding); the topic is ``/<view>/<kind>``.
+VIEW_CHANNELS = {
+    "calibration": ("foxglove.CameraCalibration", "protobuf"),
+    "image": ("foxglove.CompressedImage", "protobuf"),
+    "annotations": ("foxglove.ImageAnnotations", "protobuf"),
+    "silhouette": ("foxglove.CompressedImage", "protobuf"),
+    "overlay": ("foxglove.CompressedImage", "protobuf"),
+}
+#: The image channels of a view, by the name of the :class:`ViewRecord` field they hold.
+IMAGE_KINDS = ("image", "silhouette", "overlay")
+_RUN_CHANNELS = (
     ChannelSpec("/config", "silpose.Config", "json"),
-    ChannelSpec("/camera/calibration", "foxglove.CameraCalibration", "protobuf"),
-    ChannelSpec("/camera/image", "foxglove.CompressedImage", "protobuf"),
-    ChannelSpec("/camera/annotations", "foxglove.ImageAnnotations", "protobuf"),
-    ChannelSpec("/silhouette", "foxglove.CompressedImage", "protobuf"),
-    ChannelSpec("/overlay", "foxglove.CompressedImage", "protobuf"),
     ChannelSpec("/model/scene", "foxglove.SceneUpdate", "protobuf"),
     ChannelSpec("/model/transforms", "foxglove.FrameTransforms", "protobuf"),
     ChannelSpec("/ground_truth", "silpose.GroundTruth", "json"),
     ChannelSpec("/fit", "silpose.Fit", "json"),
-)}
-#: The image channels, by the name of the record field they hold.
-IMAGE_TOPICS = {"image": "/camera/image", "silhouette": "/silhouette", "overlay": "/overlay"}
+)
+
+
+def view_topic(view: str, kind: str) -> str:
+    """The topic of one of a view's channels, ``/<view>/<kind>``.
+
+    Examples
+    --------
+    >>> view_topic("camera", "overlay")
+    '/camera/overlay'
+    """
+    if kind not in VIEW_CHANNELS:
+        raise ValueError(f"unknown view channel {kind!r}; choose from {', '.join(VIEW_CHANNELS)}")
+    return f"/{view}/{kind}"
+
+
+def channel(topic: str) -> ChannelSpec:
+    """The channel of ``topic``: a run channel, or one of a view's (``/<view>/<kind>``).
+
+    Examples
+    --------
+    >>> channel("/cam_2/silhouette").schema
+    'foxglove.CompressedImage'
+    """
+    for spec in _RUN_CHANNELS:
+        if spec.topic == topic:
+            return spec
+    view, _, kind = topic.strip("/").rpartition("/")
+    if view and "/" not in view and kind in VIEW_CHANNELS:
+        return ChannelSpec(topic, *VIEW_CHANNELS[kind])
+    raise KeyError(f"no run-log channel {topic!r}")
+
+
+#: The channels of a single-view run, by topic.
+CHANNELS: dict[str, ChannelSpec] = {c.topic: c for c in (
+    *_RUN_CHANNELS[:1], *(channel(view_topic(CAMERA_FRAME, k)) for k in VIEW_CHANNELS), *_RUN_CHANNELS[1:])}
 #: Frames that may wait for a log's writer thread; ``write_frame`` blocks beyond.
 QUEUED_FRAMES = 2
-#: The frame_id of the camera's images, calibration and transform.
-CAMERA_FRAME = "camera"
 
 
 @dataclass(frozen=True)
@@ -201,31 +246,39 @@ class Annotations:
 
 
 @dataclass
-class FrameRecord:
-    """Everything logged for one frame. Only ``index``, ``time_s`` and ``fit`` are required.
+class ViewRecord:
+    """One view's part of a frame: its name (topics' prefix, images' frame_id), images
+    (BGR uint8 ``(H, W, 3)``, the silhouette a bool ``(H, W)`` mask), calibration
+    (written with every frame) and annotations (with the frames whose images are)."""
 
-    ``fit`` follows :data:`FIT_SCHEMA` (``index`` must equal the record's) and is
-    written as given; images are BGR uint8 ``(H, W, 3)``, the silhouette a bool
-    ``(H, W)`` mask. ``calibration`` is written with every frame, ``annotations``
-    with the frames whose images are written.
-    """
-
-    index: int
-    time_s: float
-    fit: dict
+    name: str = CAMERA_FRAME
     image: np.ndarray | None = None
     silhouette: np.ndarray | None = None
     overlay: np.ndarray | None = None
-    parts: Sequence[Ellipsoid] = ()
-    joints: Sequence[Joint] = ()
-    ground_truth: dict | None = None
     calibration: Calibration | None = None
     annotations: Annotations | None = None
 
 
 @dataclass
+class FrameRecord:
+    """Everything logged for one frame. Only ``index``, ``time_s`` and ``fit`` are required.
+
+    ``fit`` follows :data:`FIT_SCHEMA` (``index`` must equal the record's) and is
+    written as given; ``views`` holds each camera's :class:`ViewRecord`.
+    """
+
+    index: int
+    time_s: float
+    fit: dict
+    views: list = field(default_factory=list)  # of ViewRecord
+    parts: Sequence[Ellipsoid] = ()
+    joints: Sequence[Joint] = ()
+    ground_truth: dict | None = None
+
+
+@dataclass
 class LogFrame:
-    """One frame read back from a run log; images only when asked for and present."""
+    """One frame read back from a run log; one view's images only when asked for and present."""
 
     index: int
     time_s: float

@@ -20,7 +20,7 @@ from silpose.errors import UserError
 from ..outputs import lock_output
 from .encode import (annotations_message, calibration_message, image_message, scene_message,
                      transforms_message)
-from .schema import (CHANNELS, FIT_SCHEMA, IMAGE_TOPICS, JSON_SCHEMAS, QUEUED_FRAMES, ChannelSpec,
+from .schema import (FIT_SCHEMA, IMAGE_KINDS, JSON_SCHEMAS, QUEUED_FRAMES, ChannelSpec, channel, view_topic,
                      FrameRecord, protobuf_classes)
 
 __all__ = ["LogWriteError", "RunLog"]
@@ -44,13 +44,18 @@ def _check_record(rec: FrameRecord) -> None:
                          f"for {len(rec.fit['params'])} params")
     if rec.index < 0 or rec.time_s < 0:
         raise ValueError(f"frame {rec.index}: index and time_s must be >= 0")
-    for name in ("image", "overlay"):
-        img = getattr(rec, name)
-        if img is not None and (img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3):
-            raise ValueError(f"frame {rec.index}: {name} must be uint8 (H, W, 3), "
-                             f"got {img.dtype} {img.shape}")
-    if rec.silhouette is not None and (rec.silhouette.dtype != bool or rec.silhouette.ndim != 2):
-        raise ValueError(f"frame {rec.index}: silhouette must be a bool (H, W) mask")
+    if len({v.name for v in rec.views}) < len(rec.views):
+        raise ValueError(f"frame {rec.index}: views must have distinct names")
+    for v in rec.views:
+        if not v.name or "/" in v.name:
+            raise ValueError(f"frame {rec.index}: view name {v.name!r} must be non-empty, without '/'")
+        for name in ("image", "overlay"):
+            img = getattr(v, name)
+            if img is not None and (img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3):
+                raise ValueError(f"frame {rec.index}: view {v.name!r}: {name} must be uint8 (H, W, 3), "
+                                 f"got {img.dtype} {img.shape}")
+        if v.silhouette is not None and (v.silhouette.dtype != bool or v.silhouette.ndim != 2):
+            raise ValueError(f"frame {rec.index}: view {v.name!r}: silhouette must be a bool (H, W) mask")
     for p in rec.parts:
         if np.shape(p.pose) != (4, 4) or np.shape(p.semi_axes) != (3,) or len(p.color) != 4:
             raise ValueError(f"frame {rec.index}: part {p.name!r} needs a 4x4 pose, 3 semi-axes, RGBA")
@@ -290,17 +295,19 @@ class RunLog:
         """Encode and write one frame's messages, ``/fit`` last, then flush if due."""
         t = int(round(rec.time_s * 1e9))
         messages = []  # encoded first, so that a record that fails to encode writes nothing
-        if images:
-            for name, topic in IMAGE_TOPICS.items():
-                img = getattr(rec, name)
-                if img is not None:  # the mask losslessly, the pictures as JPEG
-                    fmt = "png" if name == "silhouette" else "jpeg"
-                    messages.append((topic, image_message(t, img, fmt, jpeg_quality=self.jpeg_quality)))
-            if rec.annotations is not None:
-                messages.append(("/camera/annotations", annotations_message(t, rec.annotations)))
-        cameras = () if rec.calibration is None else (rec.calibration,)
-        for cal in cameras:
-            messages.append(("/camera/calibration", calibration_message(t, cal)))
+        for v in rec.views:
+            if images:
+                for name in IMAGE_KINDS:
+                    img = getattr(v, name)
+                    if img is not None:  # the mask losslessly, the pictures as JPEG
+                        fmt = "png" if name == "silhouette" else "jpeg"
+                        messages.append((view_topic(v.name, name), image_message(
+                            t, img, fmt, frame_id=v.name, jpeg_quality=self.jpeg_quality)))
+                if v.annotations is not None:
+                    messages.append((view_topic(v.name, "annotations"), annotations_message(t, v.annotations)))
+            if v.calibration is not None:
+                messages.append((view_topic(v.name, "calibration"), calibration_message(t, v.calibration)))
+        cameras = [v.calibration for v in rec.views if v.calibration is not None]
         if rec.parts:
             messages.append(("/model/scene", scene_message(t, rec.parts)))
         if rec.joints or cameras:
@@ -335,7 +342,7 @@ class RunLog:
     # -- channels and messages
     def _write(self, topic: str, log_time: int, seq: int, data: bytes) -> None:
         if topic not in self._channels:
-            self._channels[topic] = self._register(CHANNELS[topic])
+            self._channels[topic] = self._register(channel(topic))
         self._writer.add_message(channel_id=self._channels[topic], log_time=log_time,
                                  publish_time=log_time, sequence=seq, data=data)
 
