@@ -1,13 +1,13 @@
 """Sources, tracker, runs, MCAP logs, benchmarks and the ``silpose`` command line."""
 
-from .log import log_summary, read_log  # light: mcap, cv2 and protobuf load on first use
+_LAZY = {"log_summary": ".log", "read_log": ".log", "track": ".run"}
 
 
-def __getattr__(name):  # ``silpose.tracking.track`` without importing the engine up front
-    if name == "track":
-        from .run import track
+def __getattr__(name):  # the public names without importing numpy, mcap or the engine up front
+    if name in _LAZY:
+        import importlib
 
-        return track
+        return getattr(importlib.import_module(_LAZY[name], __name__), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 

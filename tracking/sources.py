@@ -26,6 +26,8 @@ from silpose.errors import UserError
 __all__ = ["FOLDER_FPS", "IMAGE_SUFFIXES", "Frame", "FolderSource", "MaskSource", "VideoSource",
            "open_source"]
 
+#: The most frames a range may name (a sequence's length must fit ``len()``).
+MAX_FRAMES = 2**31 - 1
 #: Frame rate of a folder of images when none is given.
 FOLDER_FPS = 25.0
 #: File name endings read from a folder of images (case-insensitive).
@@ -63,8 +65,10 @@ class _Range:
     def __init__(self, start: int, frames: int | None):
         if not isinstance(start, int) or start < 0:
             raise UserError(f"start must be a whole number >= 0, got {start!r}", param="start")
-        if frames is not None and (not isinstance(frames, int) or frames < 1):
-            raise UserError(f"frames must be a whole number >= 1, got {frames!r}", param="frames")
+        if frames is not None and (not isinstance(frames, int) or not 1 <= frames <= MAX_FRAMES):
+            raise UserError(f"frames must be a whole number in 1..{MAX_FRAMES}, got {frames!r}", param="frames")
+        if start > MAX_FRAMES:
+            raise UserError(f"start must be at most {MAX_FRAMES}, got {start}", param="start")
         self.start, self.frames = start, frames
 
     def count(self, total: int | None) -> int | None:
