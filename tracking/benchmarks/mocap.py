@@ -61,17 +61,49 @@ def score(source, path, frames: int) -> tuple[dict, str]:
     return acc, note
 
 
-@suite("mocap")
-def bench_mocap(quick: bool) -> list[Row]:
+def rows(clips=CLIPS, views=VIEWS, frames: int = 60) -> list[Row]:
+    """One row per clip and view count, each a fresh tracking run of ``frames`` frames."""
     from silpose.tracking.mocap import MocapSource
 
-    n = 8 if quick else 60
     out = []
     with tempfile.TemporaryDirectory() as tmp:
-        for clip in CLIPS[:2] if quick else CLIPS:
-            for views in VIEWS:
-                source = MocapSource(clip, views, frames=n)
-                acc, note = score(source, Path(tmp) / f"{clip}-{views}.mcap", n)
-                out.append(Row("mocap", clip, "silpose", f"{views} view{'s' * (views > 1)}, {len(source)} frames "
-                               f"{source.size[0]}x{source.size[1]}", accuracy=acc, note=note))
+        for clip in clips:
+            for n_views in views:
+                source = MocapSource(clip, n_views, frames=frames)
+                acc, note = score(source, Path(tmp) / f"{clip}-{n_views}.mcap", frames)
+                out.append(Row("mocap", clip, "silpose", f"{n_views} view{'s' * (n_views > 1)}, {len(source)} "
+                               f"frames {source.size[0]}x{source.size[1]}", accuracy=acc, note=note))
     return out
+
+
+@suite("mocap")
+def bench_mocap(quick: bool) -> list[Row]:
+    return rows(CLIPS[:2], VIEWS, 8) if quick else rows()
+
+
+def table(results: list[Row]) -> str:
+    """The rows as the markdown table of docs/BENCHMARKS.md."""
+    keys = ("mpjpe_mm", "pa_mpjpe_mm", "joint_2d_px", "joint_angle_deg", "iou", "failures", "unrecovered",
+            "drift", "fps")
+    lines = ["| clip | views, frames | " + " | ".join(keys) + " |", "|---|---|" + "---|" * len(keys)]
+    for r in results:
+        lines.append(f"| {r.task} | {r.size.split(' 640')[0]} | "
+                     + " | ".join(str(r.accuracy.get(k, "–")) for k in keys) + " |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":  # python -m silpose.tracking.benchmarks.mocap --views 1 --frames 30 --json out.json
+    import argparse
+    import json
+    from dataclasses import asdict
+
+    parser = argparse.ArgumentParser(description="the mocap accuracy benchmark, a clip and view count a row")
+    parser.add_argument("--clips", default=",".join(CLIPS))
+    parser.add_argument("--views", default="1,4")
+    parser.add_argument("--frames", type=int, default=60)
+    parser.add_argument("--json", metavar="FILE")
+    args = parser.parse_args()
+    found = rows(args.clips.split(","), [int(v) for v in args.views.split(",")], args.frames)
+    print(table(found))
+    if args.json:
+        Path(args.json).write_text(json.dumps([asdict(r) for r in found], indent=1))
