@@ -48,9 +48,9 @@ class SubjectConfig:
     max_colour: float = 0.55         #: Bhattacharyya distance above which a blob is someone else
     reacquire_colour: float = 0.4    #: stricter, to take a blob back after a loss
     merge_ratio: float = 1.5         #: a blob this × the expected area holds others too ...
-    merge_outside: float = 0.2       #: ... as does one with this fraction of its pixels off the grown
-    #: prediction or of colours the subject hardly has (a bin with under ``colour_floor`` of its histogram)
-    colour_floor: float = 0.01
+    merge_foreign: float = 0.2       #: ... as does one with this fraction of colours the subject hardly
+    colour_floor: float = 0.01       #: has (bins under this fraction of its histogram) ...
+    merge_far: float = 0.4           #: ... or this fraction off the grown prediction
     merge_margin: float = 0.06       #: × height: the prediction is grown by this to keep a merged blob's pixels
     area_range: tuple = (0.4, 2.5)   #: × the last area: sizes that can be the subject after a loss
     fragment_area: float = 0.3       #: pieces under this × the blob's area, ...
@@ -129,9 +129,10 @@ class SubjectTracker:
         near = cv2.dilate(expected.view(np.uint8), np.ones((2 * grow + 1,) * 2, np.uint8)).view(bool)
         area = int(stats[k, cv2.CC_STAT_AREA])
         mine = self.appearance.likely(image, blob, cfg.colour_floor)
-        outside = area - int((blob & near & mine).sum())
+        foreign = area - int(mine.sum())                 # of colours the subject hardly has
+        far = area - int((blob & near).sum())            # off the prediction (fast motion, or someone)
         merged = (area > cfg.merge_ratio * max(int(expected.sum()), self._last[3] * 0.5)
-                  or outside > cfg.merge_outside * area)
+                  or foreign > cfg.merge_foreign * area or far > cfg.merge_far * area)
         if merged:
             blob = blob & near & mine
         else:
