@@ -150,7 +150,7 @@ def test_plain_mcap_reader_sees_every_channel_with_its_schema(written):
             np.testing.assert_allclose([p.position.x, p.position.y, p.position.z], part.pose[:3, 3])
             np.testing.assert_allclose(quat_to_matrix(p.orientation), part.pose[:3, :3], atol=1e-9)
             np.testing.assert_allclose([sphere.color.r, sphere.color.g, sphere.color.b, sphere.color.a],
-                                       part.color)
+                                       part.colour)
 
         # chaining the parent-relative transforms from "world" gives back the world poses
         tfs = by_topic["/model/transforms"][i][1].transforms

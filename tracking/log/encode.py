@@ -128,7 +128,7 @@ def scene_message(t: int, parts: Sequence[Ellipsoid]) -> bytes:
         _set_pose(sphere.pose, p.pose)
         sx, sy, sz = (2.0 * float(a) for a in p.semi_axes)
         sphere.size.x, sphere.size.y, sphere.size.z = sx, sy, sz
-        r, g, b, a = (float(c) for c in p.color)
+        r, g, b, a = (float(c) for c in p.colour)
         sphere.color.r, sphere.color.g, sphere.color.b, sphere.color.a = r, g, b, a
         entity.metadata.add(key=f"part{len(entity.spheres) - 1}", value=p.name)
     return _classes()["foxglove.SceneUpdate"](entities=[entity]).SerializeToString()

@@ -167,7 +167,7 @@ class Ellipsoid:
     name: str
     pose: np.ndarray
     semi_axes: Sequence[float]
-    color: Sequence[float] = (0.8, 0.8, 0.8, 1.0)
+    colour: Sequence[float] = (0.8, 0.8, 0.8, 1.0)
 
 
 @dataclass(frozen=True)

@@ -57,7 +57,7 @@ def _check_record(rec: FrameRecord) -> None:
         if v.silhouette is not None and (v.silhouette.dtype != bool or v.silhouette.ndim != 2):
             raise ValueError(f"frame {rec.index}: view {v.name!r}: silhouette must be a bool (H, W) mask")
     for p in rec.parts:
-        if np.shape(p.pose) != (4, 4) or np.shape(p.semi_axes) != (3,) or len(p.color) != 4:
+        if np.shape(p.pose) != (4, 4) or np.shape(p.semi_axes) != (3,) or len(p.colour) != 4:
             raise ValueError(f"frame {rec.index}: part {p.name!r} needs a 4x4 pose, 3 semi-axes, RGBA")
     names = {j.name for j in rec.joints}
     for j in rec.joints:
