@@ -54,7 +54,8 @@ def colour_histogram(image: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
     """
     if not np.any(mask):
         return None
-    hist = np.bincount(colour_bins(image, mask), minlength=HUE_BINS * SAT_BINS + GREY_BANDS).astype(np.float64)
+    bins = colour_bins(image, mask)
+    hist = np.bincount(bins, minlength=HUE_BINS * SAT_BINS + GREY_BANDS).astype(np.float64)
     return hist / hist.sum()
 
 
@@ -94,7 +95,8 @@ class Appearance:
         hist = colour_histogram(image, mask)
         if hist is None:
             return
-        self.histogram = hist if self.histogram is None else (1 - self.rate) * self.histogram + self.rate * hist
+        old = hist if self.histogram is None else self.histogram
+        self.histogram = (1 - self.rate) * old + self.rate * hist
         self.frames += 1
 
     def likely(self, image: np.ndarray, mask: np.ndarray, floor: float = 0.01) -> np.ndarray:

@@ -110,7 +110,8 @@ class BodySize:
 
 
 def _placed(model: BodyModel, params, camera: Camera, ground: np.ndarray) -> np.ndarray | None:
-    """``params`` moved on the floor so that its rendered foot point back-projects to ``ground``, feet down."""
+    """``params`` moved on the floor so that its rendered foot point back-projects to
+    ``ground``, feet down."""
     x = np.array(params, dtype=np.float64)
     x[model.index["root_ty"]] -= model.mesh(x).vertices[:, 1].min()
     for _ in range(2):                        # the foot point moves a little with the body: twice

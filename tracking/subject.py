@@ -44,14 +44,14 @@ class SubjectConfig:
 
     min_area: int = 100              #: px; smaller blobs are nobody
     min_overlap: float = 0.2         #: of the prediction a blob must cover ...
-    max_offset: float = 0.5          #: ... or its centre within this × the subject's height of the predicted one
+    max_offset: float = 0.5          #: ... or its centre within this × its height of the predicted one
     max_colour: float = 0.55         #: Bhattacharyya distance above which a blob is someone else
     reacquire_colour: float = 0.4    #: stricter, to take a blob back after a loss
     merge_ratio: float = 1.5         #: a blob this × the expected area holds others too ...
     merge_foreign: float = 0.2       #: ... as does one with this fraction of colours the subject hardly
     colour_floor: float = 0.01       #: has (bins under this fraction of its histogram) ...
     merge_far: float = 0.4           #: ... or this fraction off the grown prediction
-    merge_margin: float = 0.06       #: × height: the prediction is grown by this to keep a merged blob's pixels
+    merge_margin: float = 0.06       #: × height: the prediction grown by this keeps a merged blob's pixels
     area_range: tuple = (0.4, 2.5)   #: × the last area: sizes that can be the subject after a loss
     fragment_area: float = 0.3       #: pieces under this × the blob's area, ...
     fragment_margin: float = 0.15    #: ... within its box grown by this × its height, are its own
@@ -79,7 +79,8 @@ class SubjectTracker:
 
     Examples
     --------
-    >>> img = np.zeros((60, 60, 3), np.uint8); img[10:50, 10:20] = (0, 0, 200); img[10:50, 40:50] = (200, 0, 0)
+    >>> img = np.zeros((60, 60, 3), np.uint8)
+    >>> img[10:50, 10:20], img[10:50, 40:50] = (0, 0, 200), (200, 0, 0)
     >>> fg = img.any(axis=2)
     >>> subject = SubjectTracker(SubjectConfig(min_area=50))
     >>> mask, st = subject.choose(fg, img, roi=(35, 5, 20, 50))       # the blue one, on the right
@@ -142,7 +143,8 @@ class SubjectTracker:
             return self._lose(len(ids), empty, colour)
         self.state = "merged" if merged else "tracking"
         self._seen(blob, image, update=not merged)
-        reason = "largest overlap with prior" if prior is not None else "largest overlap with the last mask moved"
+        reason = ("largest overlap with prior" if prior is not None
+                  else "largest overlap with the last mask moved")
         if merged:
             reason += "; merged with others: only its pixels near the prediction and of the subject's colours"
         return blob, SubjectState(self.state, len(ids), colour, overlap, _bbox(blob), reason)

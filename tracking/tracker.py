@@ -78,7 +78,7 @@ class TrackerConfig:
     reference_sigma_root_deg: float = 3.0   #: ... and per root rotation (heading and tilt change slowly)
     reference_sigma_m: float = 0.05         #: ... and in the root translation
     rest_prior: bool = True                 #: broad anatomical prior (keeps hidden limbs plausible)
-    body_size_frames: int = 8               #: good frames of the subject alone that measure its size (0: never)
+    body_size_frames: int = 8               #: good frames of the subject alone measuring its size (0: never)
     body_size_range: tuple = (0.8, 1.2)     #: height scales adopted (outside: logged, not used)
 
 
@@ -244,7 +244,8 @@ class Tracker:
         view_ious = [None] * len(images)
         for v, fitted in zip(seen, best.masks or []):
             view_ious[v] = iou(fitted, masks[v])
-        return Step(index, status, mode, masks, best, subjects, restarts, timings, view_ious, identities, size)
+        return Step(index, status, mode, masks, best, subjects, restarts, timings, view_ious,
+                    identities, size)
 
     def _measure_size(self, status: str, mask: np.ndarray, params: np.ndarray, identity) -> BodySize | None:
         """After ``body_size_frames`` good frames with the subject alone in the first view, the

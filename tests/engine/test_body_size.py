@@ -47,5 +47,5 @@ def test_broader_body_width():
 def test_scaled_body_is_taller_by_the_factor():
     model = BodyModel.default(rings=6, segments=8)
     big, rest = scaled_body(model, 0.9)
-    assert np.isclose(np.ptp(big.mesh(rest).vertices[:, 1]), 0.9 * np.ptp(model.mesh(model.rest_pose()).vertices[:, 1]),
-                      rtol=0.01)
+    tall = lambda m, x: np.ptp(m.mesh(x).vertices[:, 1])    # noqa: E731
+    assert np.isclose(tall(big, rest), 0.9 * tall(model, model.rest_pose()), rtol=0.01)

@@ -23,7 +23,8 @@ def _walk(model, rest, n):
     return out
 
 
-@pytest.mark.parametrize("eye,target,fov", [((0, 3.0, 6.0), (0, 0.6, -1.0), 45), ((0, 2.5, 7.0), (0, 1.0, -1.0), 60)])
+@pytest.mark.parametrize("eye,target,fov", [((0, 3.0, 6.0), (0, 0.6, -1.0), 45),
+                                            ((0, 2.5, 7.0), (0, 1.0, -1.0), 60)])
 def test_raised_tilted_camera_from_walker(eye, target, fov):
     model, rest = another_body(3, rings=8, segments=12)
     camera = Camera.look_at(eye, target, width=320, height=240, fov_y_deg=fov)

@@ -29,7 +29,8 @@ def test_pairs_by_name_in_a_folder_and_by_order_otherwise(tmp_path):
     assert set(got) == {2, 3}
     assert np.array_equal(got[2], masks[2]) and np.array_equal(got[3], masks[0])   # same names
     _write_masks(tmp_path / "ordered", masks, ["m0.png", "m1.png", "m2.png"])
-    got = [f.mask for f in MaskSource(DemoSource(frames=2, width=10, height=8, start=1), tmp_path / "ordered")]
+    demo = DemoSource(frames=2, width=10, height=8, start=1)
+    got = [f.mask for f in MaskSource(demo, tmp_path / "ordered")]
     assert [np.array_equal(g, m) for g, m in zip(got, masks[1:])] == [True, True]  # frame k, mask k
 
 

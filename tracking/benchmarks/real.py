@@ -107,7 +107,8 @@ def judge(path: Path, log_path: Path, roi=ROI, start=START, frames=FRAMES) -> di
     return {"ious": ious, "on_person": on, "merged": merged}
 
 
-def save_overlays(log_path: Path, folder: Path, indices, *, width: int = 480, quality: int = 80) -> list[Path]:
+def save_overlays(log_path: Path, folder: Path, indices, *, width: int = 480,
+                  quality: int = 80) -> list[Path]:
     """The logged overlays of ``indices`` as small JPEGs ``real-<index>.jpg`` in ``folder``."""
     from silpose.tracking.log import read_log
 
