@@ -40,7 +40,7 @@ MAX_TURN = 0.6
 MAX_SHIFT = 0.15
 
 
-def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int = 64, rounds: int = 4,
+def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int = 64, rounds: int = 6,
                  scale: float = SCALE, flips: bool = True, screen_iterations: int = 3, keep: int | None = None,
                  refine_iterations: int = 10, seed=0, **options) -> FitResult:
     """Fit from ``init``, then search around the optimum with ``hypotheses`` starts per round.
