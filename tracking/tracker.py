@@ -14,15 +14,18 @@ processing. :class:`Tracker` supplies both around
    distance field of sec. 4.2 is built inside the fit, timed as ``distance``);
 4. *detect failure*, an IoU of model and silhouette below
    ``iou_threshold`` or an energy far above the running median of the good
-   frames, and *recover* by restarting from a few perturbed predictions and
-   from the last good pose, in turn until one fits well (not failed, IoU at
-   least ``retry_iou``); the best fit tried wins (``recovered`` when a
-   restart won), and a frame that still fails is logged ``failed``. A weak
-   but not failed fit (IoU below ``retry_iou``) tries the same restarts;
+   frames, and *recover* by searching beyond the fit's basin: hypotheses
+   sampled along its inflated covariance plus kinematic flips of the limbs,
+   refined in batches (:func:`~silpose.engine.search.search_frame`,
+   Sminchisescu & Triggs 2001, 2003); the better of the two wins
+   (``recovered`` when the search did), and a frame that still fails is
+   logged ``failed``. A weak but not failed fit (IoU below ``retry_iou``)
+   searches too;
 5. with no track yet (the first frame, after the person left, after
    ``reinit_after`` failures in a row) *start* automatically: an upright body
-   stood where the silhouette's box meets the floor, fitted at several
-   headings and leg/arm configurations, the best kept.
+   stood where the silhouette's box meets the floor, at several headings and
+   leg/arm configurations, all fitted in one batch
+   (:func:`~silpose.engine.fit.fit_batch`), the best refined in another.
 
 :func:`silpose.tracking.run.track` runs a whole source through a tracker into
 a run log.
@@ -40,7 +43,8 @@ import numpy as np
 
 from silpose.engine import BodyModel, Camera, render_silhouette
 from silpose.engine.body_size import BodySize, estimate_body_size, scaled_body
-from silpose.engine.fit import FitResult, fit_frame
+from silpose.engine.fit import FitResult, fit_batch, fit_frame
+from silpose.engine.search import search_frame
 from silpose.engine.likelihood import Observation
 from silpose.engine.metrics import iou
 from silpose.engine.silhouette import SilhouetteExtractor, Subject, clean, smooth_silhouette
@@ -63,15 +67,14 @@ class TrackerConfig:
     smoothing: float | None = None          #: skeleton pruning threshold (None: automatic)
     min_area: int = 300                     #: px; a smaller subject counts as no person
     iou_threshold: float = 0.75             #: a fit below this IoU has failed
-    retry_iou: float = 0.88                 #: below this IoU the restarts are tried too (the best fit wins)
+    retry_iou: float = 0.88                 #: below this IoU the search is tried too (the best fit wins)
     energy_jump: float = 4.0                #: ... as has one above this × the running median
     energy_window: int = 15                 #: good frames in the running median
-    restarts: int = 3                       #: perturbed predictions tried on a failure (until one fits well)
-    restart_sigma_deg: float = 10.0         #: their spread in the joint angles
-    restart_sigma_m: float = 0.05           #: and in the root translation
+    search_hypotheses: int = 32             #: hypotheses per round of a weak frame's search
+    search_rounds: int = 2                  #: its rounds
     reinit_after: int = 3                   #: failures in a row before a fresh start
     start_headings_deg: tuple = tuple(range(-150, 181, 30))
-    seed: int = 0                           #: of the restarts' perturbations
+    seed: int = 0                           #: of the search's samples
     velocity: float = 0.5                   #: damping of the constant-velocity prediction
     reference: bool = True                  #: pull each fit weakly towards its prediction
     reference_sigma_deg: float = 30.0       #: ... by this much per joint angle
@@ -217,15 +220,9 @@ class Tracker:
             mode = "track"
             first = self._fit(target, prediction, fits, reference=prediction)
             best, restarts = first, 0
-            if self.weak(first):
-                starts = self._perturbed(prediction, index)
-                if len(self.good) > 1:  # with one good frame the prediction is that pose
-                    starts.append(self.good[-1][1])
-                for s in starts:                       # until one fits well; the best wins
-                    res = self._fit(target, s, fits, reference=prediction)
-                    best, restarts = max(best, res, key=_iou_key), restarts + 1
-                    if not self.weak(best):
-                        break
+            if self.weak(first):                        # look beyond the first fit's basin
+                found = self._search(target, first.params, fits, index, reference=prediction)
+                best, restarts = max(first, found, key=_iou_key), found.hypotheses - 1
             recovered = best is not first
         else:
             mode = "start"
@@ -351,27 +348,39 @@ class Tracker:
         return False
 
     def weak(self, res: FitResult) -> bool:
-        """Failed, or an IoU below ``retry_iou``: worth the restarts."""
+        """Failed, or an IoU below ``retry_iou``: worth a search."""
         return self.failed(res) or res.iou < self.config.retry_iou
+
+    def _options(self, iterations: int | None = None, reference=None) -> dict:
+        cfg = self.config
+        return dict(terms=cfg.terms, max_iterations=iterations or cfg.max_iterations,
+                    reference=reference if cfg.reference else None, reference_sigma=self._reference_sigma,
+                    rest=cfg.rest_prior)
 
     def _fit(self, target: list[Observation], init, fits: list, iterations: int | None = None, *,
              reference=None) -> FitResult:
-        init = np.clip(init, *self.model.limits)  # a previous fit may end a hair past a bound
-        res = fit_frame(self.model, [t.camera for t in target], target, init, terms=self.config.terms,
-                        max_iterations=iterations or self.config.max_iterations,
-                        reference=reference if self.config.reference else None,
-                        reference_sigma=self._reference_sigma, rest=self.config.rest_prior)
+        res = fit_frame(self.model, [t.camera for t in target], target, init,
+                        **self._options(iterations, reference))
         fits.append(res)
         return res
 
-    def _perturbed(self, x: np.ndarray, index: int) -> list[np.ndarray]:
-        """``restarts`` copies of ``x`` with Gaussian noise on the estimated joint parameters."""
+    def _fits(self, target: list[Observation], inits: list, fits: list, iterations: int | None = None, *,
+              reference=None) -> list[FitResult]:
+        """Fits from every start at once (:func:`~silpose.engine.fit.fit_batch`)."""
+        results = fit_batch(self.model, [t.camera for t in target], target, inits,
+                            **self._options(iterations, reference))
+        fits.append(results[0])  # the batch's timings are shared by its members
+        return results
+
+    def _search(self, target: list[Observation], init, fits: list, index: int, *, reference=None) -> FitResult:
+        """Covariance-scaled samples and kinematic flips around ``init``, refined in batches
+        (:func:`~silpose.engine.search.search_frame`)."""
         cfg = self.config
-        rng = np.random.default_rng([cfg.seed, index])
-        sigma = np.where(np.arange(len(x)) < 3, cfg.restart_sigma_m, cfg.restart_sigma_deg * D)
-        sigma = np.where(self.model.estimated, sigma, 0.0)
-        lo, hi = self.model.limits
-        return [np.clip(x + rng.normal(0.0, 1.0, x.shape) * sigma, lo, hi) for _ in range(cfg.restarts)]
+        res = search_frame(self.model, [t.camera for t in target], target, init,
+                           hypotheses=cfg.search_hypotheses, rounds=cfg.search_rounds, seed=[cfg.seed, index],
+                           **self._options(reference=reference))
+        fits.append(res)
+        return res
 
     def start(self, target: list[Observation], fits: list) -> FitResult:
         """The first fit of a track: from ``init`` if given (once), else the automatic start."""
@@ -379,10 +388,10 @@ class Tracker:
             init, self.init = self.init, None
             return self._fit(target, init, fits, reference=init)
         candidates = self.start_candidates(target[0].silhouette)   # the first view's, seen (step)
-        quick = sorted((self._fit(target, x, fits, self.config.start_iterations) for x in candidates),
+        quick = sorted(self._fits(target, candidates, fits, self.config.start_iterations),
                        key=_iou_key, reverse=True)
-        return max([self._fit(target, q.params, fits, reference=q.params)
-                    for q in quick[: self.config.start_refine]], key=_iou_key)
+        chosen = [q.params for q in quick[: self.config.start_refine]]
+        return max(self._fits(target, chosen, fits, reference=np.stack(chosen)), key=_iou_key)
 
     def start_candidates(self, mask: np.ndarray) -> list[np.ndarray]:
         """Upright poses stood on the floor below the silhouette, at several headings and strides.
