@@ -15,6 +15,19 @@ all the sums they need through the node Jacobians; :func:`evaluate_batch`
 does so for the views of B poses (:func:`view_models`: one launch per stage
 for all of them; the fields sampled at every pose's nodes in one launch).
 
+How a term is written
+---------------------
+Read this before the first term: each term is a *generator* of steps
+(:func:`_term`). It computes what it can alone (samples of D, the visible
+area), then ``yield``\ s once the rows ``(nodes, b, r)`` whose sums through the
+node Jacobians it needs, g = Σ r_m b_mᵀJ_m and H = Σ J_mᵀb_m b_mᵀJ_m, and is
+sent those sums back (``g, H = yield rows``); it then returns its
+:class:`Term`. :func:`evaluate` (and :func:`evaluate_batch`) start every
+term of every view, gather all their rows, sum them in one
+:func:`~silpose.kernels.wrench_blocks` launch and send each term its own, so
+several terms cost one launch. A term that needs no sums returns without
+yielding. Calling a term function runs it alone the same way.
+
 Terms (``TERMS``):
 
 ``area``
