@@ -23,11 +23,13 @@ States, logged by the tracker with every frame:
               not updated;
 ``lost``      no blob passes the gates: nothing is fitted (never another
               person silently);
-``reacquired`` after ``lost``, a blob with the subject's colours and size.
+``reacquired`` after ``lost``, a blob with the subject's colours and size, within
+              reach of where its last motion puts it.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import cv2
@@ -46,13 +48,18 @@ class SubjectConfig:
     min_overlap: float = 0.2         #: of the prediction a blob must cover ...
     max_offset: float = 0.5          #: ... or its centre within this × its height of the predicted one
     max_colour: float = 0.55         #: Bhattacharyya distance above which a blob is someone else
+    learn_ratio: float = 1.2         #: colours and size are learned from blobs up to this × the typical area
     reacquire_colour: float = 0.4    #: stricter, to take a blob back after a loss
-    merge_ratio: float = 1.5         #: a blob this × the expected area holds others too ...
+    merge_ratio: float = 1.35        #: a blob this × one person's area at its height holds others too ...
     merge_foreign: float = 0.2       #: ... as does one with this fraction of colours the subject hardly
     colour_floor: float = 0.01       #: has (bins under this fraction of its histogram) ...
     merge_far: float = 0.4           #: ... or this fraction off the grown prediction
     merge_margin: float = 0.06       #: × height: the prediction grown by this keeps a merged blob's pixels
     area_range: tuple = (0.4, 2.5)   #: × the last area: sizes that can be the subject after a loss
+    reacquire_reach: float = 0.5     #: × height: how far from where it should be it may be found, ...
+    reacquire_speed: float = 0.25    #: ... plus this × height per frame lost
+    piece_inside: float = 0.5        #: other blobs this much inside the grown prediction, ...
+    piece_colour: float = 0.8        #: ... and this much of the subject's colours, are its own
     fragment_area: float = 0.3       #: pieces under this × the blob's area, ...
     fragment_margin: float = 0.15    #: ... within its box grown by this × its height, are its own
 
@@ -94,6 +101,8 @@ class SubjectTracker:
         self.state = "new"
         self._last = None                 # (mask, centroid, height, area) when last seen alone or merged
         self._motion = np.zeros(2)
+        self._lost_frames = 0             # frames since the loss
+        self._sizes = deque(maxlen=10)    # (height, area) of the last frames alone
 
     def choose(self, foreground: np.ndarray, image: np.ndarray, prior: np.ndarray | None = None,
                roi=None) -> tuple[np.ndarray, SubjectState]:
@@ -117,7 +126,7 @@ class SubjectTracker:
         for k in ids:
             blob = labels == k
             overlap = float((blob & expected).sum()) / max(int(expected.sum()), 1)
-            offset = np.linalg.norm(centroids[k] - self._predicted_centroid(expected)) / self._last[2]
+            offset = np.linalg.norm(centroids[k] - self._predicted_centroid(expected)) / self._height()
             if overlap < cfg.min_overlap and offset > cfg.max_offset:
                 continue
             key = (overlap, -offset)
@@ -126,13 +135,22 @@ class SubjectTracker:
         if best is None:
             return self._lose(len(ids), empty)
         k, blob, overlap = best
-        grow = max(1, int(round(cfg.merge_margin * self._last[2])))
-        near = cv2.dilate(expected.view(np.uint8), np.ones((2 * grow + 1,) * 2, np.uint8)).view(bool)
-        area = int(stats[k, cv2.CC_STAT_AREA])
+        grow = max(1, int(round(cfg.merge_margin * self._height())))
+        # the area one person would have at this blob's height (nearer the camera, bigger)
+        alone = self._area() * float(np.clip(stats[k, cv2.CC_STAT_HEIGHT] / self._height(), 0.7, 1.4)) ** 2
+        near = _grown(expected, grow)
+        # the pieces of a person split by something in front (a pole): mostly inside the grown
+        # prediction of the model (the last mask may hold someone else), of the subject's
+        # colours, and together no bigger than the person is
+        pieces = self._pieces(labels, stats, k, near if prior is None else _grown(prior, grow), image)
+        if pieces.any() and stats[pieces, cv2.CC_STAT_AREA].sum() + stats[k, cv2.CC_STAT_AREA] \
+                <= cfg.merge_ratio * alone:
+            blob = blob | pieces[labels]
+        area = int(blob.sum())
         mine = self.appearance.likely(image, blob, cfg.colour_floor)
         foreign = area - int(mine.sum())                 # of colours the subject hardly has
         far = area - int((blob & near).sum())            # off the prediction (fast motion, or someone)
-        merged = (area > cfg.merge_ratio * max(int(expected.sum()), self._last[3] * 0.5)
+        merged = (area > cfg.merge_ratio * alone
                   or foreign > cfg.merge_foreign * area or far > cfg.merge_far * area)
         if merged:
             blob = blob & near & mine
@@ -142,7 +160,8 @@ class SubjectTracker:
         if colour > cfg.max_colour:
             return self._lose(len(ids), empty, colour)
         self.state = "merged" if merged else "tracking"
-        self._seen(blob, image, update=not merged)
+        # the colours and sizes learn only from frames where the subject is surely alone
+        self._seen(blob, image, update=not merged and area <= cfg.learn_ratio * alone)
         reason = ("largest overlap with prior" if prior is not None
                   else "largest overlap with the last mask moved")
         if merged:
@@ -171,10 +190,14 @@ class SubjectTracker:
 
     def _reacquire(self, labels, stats, centroids, ids, image, empty):
         cfg = self.config
-        lo, hi = (r * self._last[3] for r in cfg.area_range)
+        self._lost_frames += 1
+        lo, hi = (r * self._area() for r in cfg.area_range)
+        # people do not jump: the subject is within reach of where its last motion puts it
+        guess = self._last[1] + self._motion * self._lost_frames
+        reach = self._height() * (cfg.reacquire_reach + cfg.reacquire_speed * self._lost_frames)
         scored = []
         for k in ids:
-            if not lo <= stats[k, cv2.CC_STAT_AREA] <= hi:
+            if not lo <= stats[k, cv2.CC_STAT_AREA] <= hi or np.linalg.norm(centroids[k] - guess) > reach:
                 continue
             blob = labels == k
             scored.append((self.appearance.distance(image, blob), k, blob))
@@ -182,17 +205,31 @@ class SubjectTracker:
             return empty, SubjectState("lost", len(ids), None, None, None)
         colour, k, blob = min(scored, key=lambda s: s[0])
         self._motion = np.zeros(2)
+        self._lost_frames = 0
         self.state = "reacquired"
         self._seen(blob, image, update=False)
         self.state = "tracking"
         return blob, SubjectState("reacquired", len(ids), colour, None, _bbox(blob),
-                                  "the subject's colours and size, after a loss")
+                                  "the subject's colours and size, near where it was lost")
 
     def _lose(self, candidates, empty, colour=None):
-        self.state = "lost"
+        self.state, self._lost_frames = "lost", 0
         return empty, SubjectState("lost", candidates, colour, None, None)
 
     # ------------------------------------------------------------------ pieces
+    def _pieces(self, labels, stats, k, region, image) -> np.ndarray:
+        """Which components (bool per label) other than ``k`` lie ``piece_inside`` in ``region``
+        with ``piece_colour`` of their pixels of the subject's colours."""
+        cfg = self.config
+        share = np.bincount(labels[region], minlength=len(stats)) / stats[:, cv2.CC_STAT_AREA]
+        out = share >= cfg.piece_inside
+        out[[0, k]] = False
+        for i in np.flatnonzero(out):
+            piece = labels == i
+            mine = self.appearance.likely(image, piece, cfg.colour_floor).sum()
+            out[i] = mine >= cfg.piece_colour * piece.sum()
+        return out
+
     def _with_fragments(self, blob, labels, stats, k, near):
         """``blob`` with the small pieces of the same person split off it (a thin shin opened
         away, a pole in front): components under ``fragment_area`` × its area whose boxes lie
@@ -217,6 +254,15 @@ class SubjectTracker:
         self._last = (blob, centroid, float(ys.max() - ys.min() + 1), int(blob.sum()))
         if update:
             self.appearance.update(image, blob)
+            self._sizes.append(self._last[2:])
+
+    def _height(self) -> float:
+        """The subject's typical height in pixels (median of its last frames alone)."""
+        return float(np.median([h for h, _ in self._sizes])) if self._sizes else self._last[2]
+
+    def _area(self) -> float:
+        """The subject's typical area in pixels (median of its last frames alone)."""
+        return float(np.median([a for _, a in self._sizes])) if self._sizes else self._last[3]
 
     def _expected(self, prior):
         """Where the subject should be: the last mask moved by the last motion, with the prior
@@ -230,6 +276,12 @@ class SubjectTracker:
     def _predicted_centroid(self, expected):
         ys, xs = np.nonzero(expected)
         return np.array([xs.mean(), ys.mean()]) if xs.size else self._last[1] + self._motion
+
+
+def _grown(mask: np.ndarray, radius: int) -> np.ndarray:
+    """``mask`` dilated by a square of ``radius`` pixels."""
+    kernel = np.ones((2 * radius + 1,) * 2, np.uint8)
+    return cv2.dilate(np.ascontiguousarray(mask, dtype=bool).view(np.uint8), kernel).view(bool)
 
 
 def _bbox(mask: np.ndarray) -> tuple[int, int, int, int] | None:

@@ -45,7 +45,7 @@ def test_run_without_camera_calibrates_from_the_walker(tmp_path):
     # the accuracy is test_selfcalib's; here: the run found this camera from the frames it
     # extracted itself, the walker taken as tall as the tracker's model (1.84 m, the walker 1.84)
     assert abs(calib["height_m"] - 3.0) < 0.10 * 3.0 and abs(calib["tilt_deg"] - true_tilt) < 5.0
-    assert calib["frames"] == 30
+    assert calib["frames"] >= 25                                   # the walker alone in most frames
     assert Camera.load(saved).to_dict() == run.camera.to_dict()
     assert "whole source" in run.metadata["run"]["background"]
     assert json.loads(saved.read_text())["width"] == 320

@@ -6,7 +6,8 @@ Debian's ``opencv-doc`` package installs under
 ``/usr/share/doc/opencv-doc/examples/data/``; the suite skips, saying so, when
 it is not installed (``apt-get install opencv-doc``). Nothing is copied.
 
-The run is judged independently of the tracker's code path: a median
+Four people are tracked, 40 frames each (:data:`SUBJECTS`). The run is judged
+independently of the tracker's code path: a median
 background of every 16th frame of the whole video (numpy), a max-channel
 difference above 30 grey levels opened and closed with OpenCV, and the chosen
 person's blob followed frame to frame as the connected component that best
@@ -31,8 +32,12 @@ from silpose.tracking.bench import Row, Skip, suite
 
 #: Where Debian's opencv-doc puts the sample video.
 VTEST = Path("/usr/share/doc/opencv-doc/examples/data/vtest.avi")
-#: The chosen person: the box in the first frame, and the window tracked.
-ROI, START, FRAMES = (250, 214, 40, 100), 0, 40
+#: The people tracked, each from a box in its first frame, 40 frames: (roi, first frame). The
+#: first two walk towards each other and meet at the lamp post (frames 23-37 of the first, 9-11
+#: of the second); the third passes behind the post; the fourth crosses others.
+SUBJECTS = (((250, 214, 40, 100), 0), ((690, 217, 37, 87), 120), ((451, 250, 31, 104), 240),
+            ((408, 242, 22, 79), 280))
+ROI, START, FRAMES = SUBJECTS[0][0], SUBJECTS[0][1], 40
 
 
 def footage() -> Path:
@@ -43,8 +48,15 @@ def footage() -> Path:
     return path
 
 
-def reference(path: Path, roi, start: int, frames: int) -> list[np.ndarray]:
-    """The chosen person's independent foreground mask in each tracked frame."""
+def reference(path: Path, roi, start: int, frames: int) -> tuple[list[np.ndarray], list[bool]]:
+    """The chosen person's independent foreground mask in each tracked frame, and whether
+    that blob holds others too (merged).
+
+    The blob followed is the component that best overlaps the last one (dilated). A blob
+    over 1.6 × the person's first area is a merge: it is the reference while it lasts
+    (flagged), and when it splits the person is the piece of a person's size nearest to
+    where the last motion seen alone puts them.
+    """
     cap = cv2.VideoCapture(str(path))
     video = []
     while True:
@@ -57,24 +69,42 @@ def reference(path: Path, roi, start: int, frames: int) -> list[np.ndarray]:
     x, y, w, h = roi
     previous = np.zeros(background.shape[:2], np.uint8)
     previous[y:y + h, x:x + w] = 1
-    out = []
-    for image in video[start:start + frames]:
+    out, merged, areas = [], [], []
+    seen = velocity = None                 # (frame, centroid) last seen alone, and px per frame
+    for k, image in enumerate(video[start:start + frames]):
         changed = (cv2.absdiff(image, background).max(axis=2) > 30).astype(np.uint8)
         changed = cv2.morphologyEx(cv2.morphologyEx(changed, cv2.MORPH_OPEN, kernel), cv2.MORPH_CLOSE, kernel)
-        n, labels = cv2.connectedComponents(changed)
+        n, labels, stats, centroids = cv2.connectedComponentsWithStats(changed)
         near = cv2.dilate(previous, np.ones((9, 9), np.uint8)).astype(bool)
         votes = np.bincount(labels[near], minlength=n)
         votes[0] = 0
-        blob = labels == int(np.argmax(votes)) if votes.max() else np.zeros_like(near)
+        best = int(np.argmax(votes)) if votes.max() else 0
+        typical = float(np.median(areas[:5])) if areas else None
+        if merged and merged[-1] and seen is not None and stats[best, 4] <= 1.6 * typical:
+            # the merge split: the person-sized piece nearest to where the person should be
+            guess = seen[1] + velocity * (k - seen[0])
+            sized = [i for i in range(1, n) if 0.5 * typical <= stats[i, 4] <= 1.6 * typical]
+            if sized:
+                best = min(sized, key=lambda i: np.linalg.norm(centroids[i] - guess))
+        blob = labels == best if best else np.zeros_like(near)
+        is_merged = typical is not None and blob.sum() > 1.6 * typical
+        if not is_merged and blob.any():
+            centre = centroids[best]
+            if seen is not None and k > seen[0]:
+                velocity = (centre - seen[1]) / (k - seen[0])
+            seen = (k, centre)
+            velocity = np.zeros(2) if velocity is None else velocity
+            areas.append(int(blob.sum()))
         out.append(blob)
+        merged.append(bool(is_merged))
         previous = blob.astype(np.uint8)
-    return out
+    return out, merged
 
 
 def judge(path: Path, log_path: Path, roi=ROI, start=START, frames=FRAMES) -> dict:
     """Per frame: IoU of the logged pose (rendered with the logged camera and body size) with
     the reference, whether the model is on the chosen person, and whether the reference blob
-    holds others too (its area over 1.6 × the median of the first five: a merge)."""
+    holds others too (:func:`reference`)."""
     from mcap.reader import make_reader
 
     from silpose.engine import BodyModel, Camera, render_silhouette
@@ -82,19 +112,17 @@ def judge(path: Path, log_path: Path, roi=ROI, start=START, frames=FRAMES) -> di
     from silpose.engine.metrics import iou
     from silpose.tracking.log import read_log
 
-    truth = reference(path, roi, start, frames)
+    truth, merged_reference = reference(path, roi, start, frames)
     with open(log_path, "rb") as fh:
         meta = next(json.loads(m.data) for _, _, m in make_reader(fh).iter_messages(topics=["/config"]))
     camera = Camera.from_dict(meta["camera"] if "camera" in meta else meta["cameras"][0])
     model = BodyModel.default()
-    typical = float(np.median([b.sum() for b in truth[:5]]))
-    ious, on, merged = [], [], []
+    ious, on, merged = [], [], list(merged_reference)
     for rec, blob in zip(read_log(log_path), truth):
         fit = rec.fit
         if fit.get("body_size"):
             model = scaled_body(BodyModel.default(), fit["body_size"]["height_scale"],
                                 fit["body_size"]["width_scale"])[0]
-        merged.append(bool(blob.sum() > 1.6 * typical))
         if not fit["params"]:
             ious.append(0.0)
             on.append(False)
@@ -128,15 +156,15 @@ def real_run_options() -> dict:
     """The settings of the real-footage run.
 
     A coarser mesh for a person about 90 px tall; fit budgets and thresholds for real
-    silhouettes, noisier than the demo's (the default ``retry_iou`` of 0.88 would
-    restart nearly every frame); a looser pull towards the prediction (60° per joint,
-    0.15 m), as a pedestrian at 10 fps moves further between frames than the demo's
-    walker at 25 fps.
+    silhouettes, noisier than the demo's (with the default ``retry_iou`` of 0.88 nearly
+    every frame would be searched again); a looser pull towards the prediction (60° per
+    joint, 0.15 m), as a pedestrian at 10 fps moves further between frames than the
+    demo's walker at 25 fps.
     """
     from silpose.engine import BodyModel
     from silpose.tracking.tracker import TrackerConfig
 
-    return {"config": TrackerConfig(max_iterations=15, restarts=1, retry_iou=0.7, iou_threshold=0.55,
+    return {"config": TrackerConfig(max_iterations=15, retry_iou=0.7, iou_threshold=0.55,
                                     reference_sigma_deg=60.0, reference_sigma_m=0.15),
             "model": BodyModel.default(rings=8, segments=12)}
 
@@ -147,19 +175,32 @@ def bench_real(quick: bool) -> list[Row]:
 
     path = footage()
     frames = 10 if quick else FRAMES
-    with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "real.mcap"
-        summary = track(str(path), out, start=START, frames=frames, roi=ROI, progress=False,
-                        image_every=10, **real_run_options())
-        result = judge(path, out, frames=frames)
-    ious, on, merged = result["ious"], result["on_person"], result["merged"]
-    alone = [v for v, m in zip(ious, merged) if not m] or [0.0]
-    tracked = summary.frame_ms[1:] or summary.frame_ms
-    accuracy = {"mean_iou": round(statistics.mean(ious), 3), "min_iou": round(min(ious), 3),
-                "mean_iou_alone": round(statistics.mean(alone), 3), "merged_frames": sum(merged),
-                "on_person": f"{sum(on)}/{len(on)}", "fps": round(1e3 * len(tracked) / sum(tracked), 2),
-                "fps_run": round(summary.fps, 3), "failures": summary.failures}
-    return [Row("real", "vtest.avi frame (tracked)", "silpose", f"{frames} frames 768x576",
-                median_ms=statistics.median(tracked), min_ms=min(tracked), max_ms=max(tracked),
-                repeats=len(tracked), accuracy=accuracy,
-                note=f"roi {ROI}; IoU against an own median background + the person's blob")]
+    rows, everything = [], {"ious": [], "on": [], "alone": [], "ms": []}
+    for roi, start in SUBJECTS[:1] if quick else SUBJECTS:
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / "real.mcap"
+            summary = track(str(path), out, start=start, frames=frames, roi=roi, progress=False,
+                            images=False, **real_run_options())
+            result = judge(path, out, roi=roi, start=start, frames=frames)
+        ious, on, merged = result["ious"], result["on_person"], result["merged"]
+        alone = [v for v, m in zip(ious, merged) if not m]
+        tracked = summary.frame_ms[1:] or summary.frame_ms
+        for key, values in (("ious", ious), ("on", on), ("alone", alone), ("ms", tracked)):
+            everything[key] += values
+        accuracy = {"mean_iou": round(statistics.mean(ious), 3), "min_iou": round(min(ious), 3),
+                    "mean_iou_alone": round(statistics.mean(alone), 3) if alone else None,
+                    "merged_frames": sum(merged), "on_person": f"{sum(on)}/{len(on)}",
+                    "fps": round(1e3 * len(tracked) / sum(tracked), 2), "fps_run": round(summary.fps, 3),
+                    "failures": summary.failures}
+        rows.append(Row("real", f"vtest.avi from frame {start} (tracked)", "silpose",
+                        f"{frames} frames 768x576", median_ms=statistics.median(tracked),
+                        min_ms=min(tracked), max_ms=max(tracked), repeats=len(tracked), accuracy=accuracy,
+                        note=f"roi {roi}; IoU against an own median background + the person's blob"))
+    ms = everything["ms"]
+    rows.append(Row("real", "vtest.avi, every subject", "silpose", f"{len(ms)} tracked frames 768x576",
+                    median_ms=statistics.median(ms), min_ms=min(ms), max_ms=max(ms), repeats=len(ms),
+                    accuracy={"mean_iou": round(statistics.mean(everything["ious"]), 3),
+                              "mean_iou_alone": round(statistics.mean(everything["alone"]), 3),
+                              "on_person": f"{sum(everything['on'])}/{len(everything['on'])}",
+                              "fps": round(1e3 * len(ms) / sum(ms), 2)}))
+    return rows
