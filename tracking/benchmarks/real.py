@@ -173,7 +173,10 @@ def real_run_options() -> dict:
 def bench_real(quick: bool) -> list[Row]:
     from silpose.tracking.run import track
 
-    path = footage()
+    try:
+        path = footage()
+    except Skip as exc:
+        return [Row("real", "vtest.avi", "silpose", "-", note=f"skipped: {exc}")]
     frames = 10 if quick else FRAMES
     rows, everything = [], {"ious": [], "on": [], "alone": [], "ms": []}
     for roi, start in SUBJECTS[:1] if quick else SUBJECTS:
