@@ -227,7 +227,7 @@ def _check_roi(roi, size) -> None:
 
 def open_run(source, *, frames: int | None = None, start: int = 0, init=None, camera=None, roi=None,
              background=None, config: TrackerConfig = TrackerConfig(),
-             model: BodyModel | None = None, save_camera=None) -> Run:
+             model: BodyModel | None = None) -> Run:
     """Open the source (a path, ``None`` for the demo, or an opened source), choose the
     camera, learn or load the background and build the tracker: every check a run makes
     before it writes anything. The arguments are :func:`track`'s."""
@@ -237,6 +237,7 @@ def open_run(source, *, frames: int | None = None, start: int = 0, init=None, ca
         source = open_source(source, start=start, frames=frames)
     if roi is not None:
         _check_roi(roi, source.size)
+        roi = tuple(int(v) for v in roi)
     model = model or BodyModel.default()
     calibration = None
     if camera is None and getattr(source, "camera", None) is None and not getattr(source, "cameras", None):
@@ -248,8 +249,6 @@ def open_run(source, *, frames: int | None = None, start: int = 0, init=None, ca
         cameras = resolve_cameras(source, None if camera is None else
                                   list(camera) if isinstance(camera, (list, tuple)) else [camera])
         extractors, background_note = _extractors(source, background, config, len(cameras))
-    if save_camera is not None:
-        cameras[0].save(save_camera)
     if init is not None and not isinstance(init, np.ndarray):
         init = model.load_pose(init)
     tracker = Tracker(model, cameras, extractors, config=config, init=init, roi=roi)
@@ -451,9 +450,12 @@ def track(source, output, *, frames: int | None = None, start: int = 0, init=Non
     from tqdm import tqdm
 
     run = open_run(source, frames=frames, start=start, init=init, camera=camera, roi=roi,
-                   background=background, config=config, model=model, save_camera=save_camera)
-    check_outputs([output], [*inputs_of(run.source), *paths_in(init, camera, background)],
+                   background=background, config=config, model=model)
+    outputs = [output] + ([save_camera] if save_camera is not None else [])
+    check_outputs(outputs, [*inputs_of(run.source), *paths_in(init, camera, background)],
                   overwrite=overwrite)  # RunLog then takes the output's lock before emptying it
+    if save_camera is not None:
+        run.camera.save(save_camera)
     tally = Tally()
     t0 = time.perf_counter()
     bar = tqdm(run.source, total=_length(run.source), unit="frame",
