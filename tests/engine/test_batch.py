@@ -8,16 +8,6 @@ from silpose.engine import likelihood as lk
 
 
 @pytest.fixture(scope="module")
-def model():
-    return BodyModel.default(8, 12)
-
-
-@pytest.fixture(scope="module")
-def camera():
-    return Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=240, height=180)
-
-
-@pytest.fixture(scope="module")
 def scene(model, camera):
     truth = model.pose(l_elbow=0.8, r_shoulder_z=0.9, l_hip_x=0.4, l_knee=0.5, root_ry=0.3)
     return truth, render_silhouette(model, truth, camera)

@@ -9,16 +9,6 @@ from silpose.engine.search import (chain_parameters, covariance_samples, half_re
                                    limbs)
 
 
-@pytest.fixture(scope="module")
-def model():
-    return BodyModel.default(8, 12)
-
-
-@pytest.fixture(scope="module")
-def camera():
-    return Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=240, height=180)
-
-
 def test_a_flipped_limb_keeps_its_image_and_length(model, camera):
     x = model.pose(l_shoulder_x=0.9, r_hip_x=0.7, l_hip_x=0.2, lumbar_x=0.3, r_shoulder_z=1.2)
     kin = model.kinematics(x)
