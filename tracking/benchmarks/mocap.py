@@ -76,7 +76,7 @@ def rows(clips=CLIPS, views=VIEWS, frames: int = 60) -> list[Row]:
     return out
 
 
-@suite("mocap")
+@suite("mocap", opt_in=True)
 def bench_mocap(quick: bool) -> list[Row]:
     return rows(CLIPS[:2], VIEWS, 8) if quick else rows()
 

@@ -169,7 +169,7 @@ def real_run_options() -> dict:
             "model": BodyModel.default(rings=8, segments=12)}
 
 
-@suite("real")
+@suite("real", opt_in=True)
 def bench_real(quick: bool) -> list[Row]:
     from silpose.tracking.run import track
 
