@@ -233,8 +233,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "from the walker when none is given) to this file")
     p.add_argument("--no-images", action="store_true", help="leave the image channels out of the log")
     p.add_argument("--image-every", type=_whole, default=1, metavar="K", help="log images every K-th frame")
-    g = p.add_argument_group("camera (a JSON file; else the source's own, or a look-at camera from "
-                             "these flags: 1.2 m high, 5 m from the subject, level)")
+    g = p.add_argument_group("camera (a JSON file; else the source's own; else self-calibrated from the "
+                             "walker, or the look-at camera these flags set: by default 1.2 m high, 5 m "
+                             "from the subject, level)")
     g.add_argument("--camera", metavar="CAM.json", help="camera JSON (see Camera.save)")
     g.add_argument("--fov", type=float, default=55.0, help="vertical field of view, degrees")
     g.add_argument("--eye", default="0,1.2,5", help="camera position x,y,z in metres (floor: y = 0)")
