@@ -4,7 +4,7 @@
 the camera, the background model and the tracker, all checked before the log
 is touched), :func:`record_frame` (what one frame's step puts in the log) and
 :class:`Tally` (the counts and errors that become the :class:`Summary`).
-:func:`resolve_camera` is the one place a run's camera is chosen; the CLI
+:func:`resolve_cameras` is the one place a run's cameras are chosen; the CLI
 calls it too.
 """
 
@@ -29,7 +29,7 @@ from .sources import Frame
 from .tracker import Step, Tracker, TrackerConfig
 from .walker import self_calibrate, whole_source
 
-__all__ = ["Run", "Summary", "Tally", "default_camera", "open_run", "record_frame", "resolve_camera",
+__all__ = ["Run", "Summary", "Tally", "default_camera", "open_run", "record_frame",
            "resolve_cameras", "scene", "track", "view_names"]
 
 #: Frames of the source sampled for the background's temporal median.
@@ -53,19 +53,6 @@ def default_camera(width: int, height: int, *, fov_y_deg: float = 55.0, eye=(0.0
     (640, 480, [0.0, 1.2, 5.0])
     """
     return Camera.look_at(eye, target, width=width, height=height, fov_y_deg=fov_y_deg)
-
-
-def resolve_camera(source, camera=None, **default) -> Camera:
-    """The camera of a single-view run: ``camera`` (a :class:`Camera` or a camera JSON
-    file) if given, else the source's own (the demo's), else :func:`default_camera`
-    with ``default``'s keywords; checked against the frame size.
-
-    Raises
-    ------
-    UserError
-        A camera whose image size is not the frames'.
-    """
-    return resolve_cameras(source, None if camera is None else [camera], **default)[0]
 
 
 def resolve_cameras(source, cameras=None, **default) -> list[Camera]:
@@ -144,6 +131,7 @@ class Run:
     cameras: list
     tracker: Tracker
     metadata: dict
+    views: list = field(default_factory=list)  #: the views' names, in the order of ``cameras``
 
     @property
     def camera(self) -> Camera:
@@ -256,7 +244,7 @@ def open_run(source, *, frames: int | None = None, start: int = 0, init=None, ca
     metadata = _metadata(source, model, cameras, config, start=start, frames=frames, roi=roi,
                          init="given" if init is not None else "automatic", background=background_note,
                          self_calibration=None if calibration is None else calibration.to_dict())
-    return Run(source, model, cameras, tracker, metadata)
+    return Run(source, model, cameras, tracker, metadata, view_names(source))
 
 
 def view_names(source) -> list[str]:
@@ -330,7 +318,7 @@ def record_frame(run: Run, frame: Frame, step: Step, *, images: bool) -> tuple[F
     res = step.result
     if res is not None:
         rec.parts, rec.joints = scene(run.model, step.params)
-    names = view_names(run.source)
+    names = run.views
     fitted = iter(res.masks if res is not None and res.masks else ())  # the model's, in the views seen
     text = status_text(frame.index, step.status, None if res is None else res.iou,
                        None if res is None else res.energy)
