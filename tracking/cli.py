@@ -152,7 +152,8 @@ def cmd_track(args) -> int:
     from silpose.tracking.views import open_views
 
     # before any source is opened; track() checks again against what the sources read
-    check_outputs([args.output], [*args.sources, args.calibration, args.camera, args.init, args.background],
+    check_outputs([args.output], [*args.sources, args.calibration, args.camera, args.init,
+                                     *(args.background or [])],
                   overwrite=args.overwrite)
     if len(args.sources) > 1 or args.calibration:
         if not args.calibration:
@@ -225,8 +226,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start", type=_whole, default=0, metavar="K", help="first frame index")
     p.add_argument("--init", metavar="POSE.json", help="pose of the first frame; default automatic")
     p.add_argument("--roi", metavar="x,y,w,h", help="box around the subject in the first frame")
-    p.add_argument("--background", metavar="IMG", help="image of the empty scene; default the demo's, "
-                   "else the temporal median of frames sampled over the source")
+    p.add_argument("--background", action="append", metavar="IMG", help="image of the empty scene; with "
+                   "several videos once per video, in their order; default the demo's, else the temporal "
+                   "median of frames sampled over the source")
     p.add_argument("--masks", metavar="DIR", help="folder of the subject's masks, one image per frame "
                    "(same names as the frames, else in order); background subtraction is skipped")
     p.add_argument("--save-camera", metavar="CAM.json", help="write the run's camera (self-calibrated "

@@ -144,7 +144,7 @@ class Run:
         return getattr(self.source, "truth", None)
 
 
-def _load_background(background, size) -> np.ndarray:
+def _load_background(background, size, which: str = "background") -> np.ndarray:
     if isinstance(background, np.ndarray):
         image = background
     else:
@@ -154,9 +154,22 @@ def _load_background(background, size) -> np.ndarray:
         if image is None:
             raise UserError(f"cannot read background image {background}", param="background")
     if (image.shape[1], image.shape[0]) != tuple(size):
-        raise UserError(f"background is {image.shape[1]}x{image.shape[0]}, the frames {size[0]}x{size[1]}",
+        raise UserError(f"{which} is {image.shape[1]}x{image.shape[0]}, the frames {size[0]}x{size[1]}",
                         param="background")
     return image
+
+
+def _given_backgrounds(background, source, views: int) -> list[np.ndarray]:
+    """The views' backgrounds from ``background``: one image or image file, or a list of
+    them matched to the views by order."""
+    given = list(background) if isinstance(background, (list, tuple)) else [background]
+    if len(given) != views:
+        raise UserError(f"{len(given)} background image{'s' * (len(given) != 1)} for {views} "
+                        f"view{'s' * (views != 1)}: one per view, in their order", param="background")
+    sizes = getattr(source, "sizes", None) or [tuple(source.size)] * views
+    names = view_names(source)
+    return [_load_background(b, size, "background" if views == 1 else f"background of view {name!r}")
+            for b, size, name in zip(given, sizes, names)]
 
 
 def _length(source) -> int | None:
@@ -171,10 +184,8 @@ def _extractors(source, background, config: TrackerConfig, views: int) -> tuple[
     """Each view's background model: given, the source's own, or learned over the source;
     and a note of which."""
     if background is not None:
-        if views > 1:
-            raise UserError("one background image for several views", param="background")
-        image = _load_background(background, source.size)
-        return [SilhouetteExtractor(image, min_area=config.min_area)], "given"
+        return [SilhouetteExtractor(image, min_area=config.min_area)
+                for image in _given_backgrounds(background, source, views)], "given"
     own = getattr(source, "backgrounds", None) or (
         [source.background] if getattr(source, "background", None) is not None else None)
     if own is not None:
@@ -412,9 +423,11 @@ def track(source, output, *, frames: int | None = None, start: int = 0, init=Non
     roi
         ``(x, y, w, h)`` of the subject in the first frame.
     background
-        The empty scene: an image or image file; default the source's own (the
-        demo's), else the temporal median of 25 frames sampled over the whole
-        video or folder, slowly updated outside the foreground, shadows suppressed.
+        The empty scene: an image or image file, or a list of them, one per
+        view of a multi-view source in the order of its views; default the
+        source's own (the demo's), else the temporal median of 25 frames sampled
+        over the whole video or folder, slowly updated outside the foreground,
+        shadows suppressed.
     save_camera
         Write the run's camera (given, or self-calibrated from the walker over
         the first frames when none is given) to this camera JSON file.
