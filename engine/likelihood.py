@@ -19,7 +19,7 @@ How a term is written
 ---------------------
 Read this before the first term: each term is a *generator* of steps
 (:func:`_term`). It computes what it can alone (samples of D, the visible
-area), then ``yield``\ s once the rows ``(nodes, b, r)`` whose sums through the
+area), then ``yield``s once the rows ``(nodes, b, r)`` whose sums through the
 node Jacobians it needs, g = Σ r_m b_mᵀJ_m and H = Σ J_mᵀb_m b_mᵀJ_m, and is
 sent those sums back (``g, H = yield rows``); it then returns its
 :class:`Term`. :func:`evaluate` (and :func:`evaluate_batch`) start every

@@ -394,10 +394,9 @@ class SilhouetteExtractor:
         if self._running is None:
             self._running = self.background.astype(np.float32)
         size = 2 * self.update_margin + 1
-        busy = cv2.dilate(changed.view(np.uint8), np.ones((size, size), np.uint8)).view(bool)
-        still = ~busy
-        self._running[still] += self.update_rate * (frame[still] - self._running[still])
-        self.background = np.rint(self._running).astype(np.uint8)
+        busy = cv2.dilate(changed.view(np.uint8), np.ones((size, size), np.uint8))
+        cv2.accumulateWeighted(frame, self._running, self.update_rate, mask=(busy == 0).view(np.uint8))
+        self.background = cv2.convertScaleAbs(self._running)   # rounded, saturated to uint8
 
     @property
     def foreground_mask(self) -> np.ndarray:

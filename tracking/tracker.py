@@ -12,9 +12,10 @@ processing. :class:`Tracker` supplies both around
 3. *predict* the pose at constant velocity in parameter space from the last
    good frames, clipped to the joint limits, and *fit* from there (the
    distance field of sec. 4.2 is built inside the fit, timed as ``distance``);
-4. *detect failure*, an IoU of model and silhouette below
-   ``iou_threshold`` or an energy far above the running median of the good
-   frames, and *recover* by searching beyond the fit's basin: hypotheses
+4. *detect failure*, an IoU of model and silhouette well below what this
+   track usually reaches (the running median of its good frames: how well a
+   body explains a silhouette depends on the footage, its shadows, clothes and
+   resolution) or an energy far above the running median, and *recover* by searching beyond the fit's basin: hypotheses
    sampled along its inflated covariance plus kinematic flips of the limbs,
    refined in batches (:func:`~silpose.engine.search.search_frame`,
    Sminchisescu & Triggs 2001, 2003); the better of the two wins
@@ -66,10 +67,13 @@ class TrackerConfig:
     start_refine: int = 3                   #: best candidates then fitted to the end
     smoothing: float | None = None          #: skeleton pruning threshold (None: automatic)
     min_area: int = 300                     #: px; a smaller subject counts as no person
-    iou_threshold: float = 0.75             #: a fit below this IoU has failed
-    retry_iou: float = 0.88                 #: below this IoU the search is tried too (the best fit wins)
-    energy_jump: float = 4.0                #: ... as has one above this × the running median
-    energy_window: int = 15                 #: good frames in the running median
+    min_iou: float = 0.4                    #: a fit below this IoU has failed, whatever the track
+    iou_threshold: float = 0.75             #: ... as has one below this and ``iou_drop`` under the usual
+    iou_drop: float = 0.12                  #: ... IoU of the track (the running median of its good frames)
+    retry_iou: float = 0.88                 #: below this IoU and ``retry_drop`` under the usual one,
+    retry_drop: float = 0.03                #: ... the search is tried too (the best fit wins)
+    energy_jump: float = 4.0                #: a fit above this × the running median energy has failed
+    energy_window: int = 15                 #: good frames in the running medians
     search_hypotheses: int = 32             #: hypotheses per round of a weak frame's search
     search_rounds: int = 2                  #: its rounds
     reinit_after: int = 3                   #: failures in a row before a fresh start
@@ -164,6 +168,7 @@ class Tracker:
         self.roi = roi
         self.good: deque[tuple[int, np.ndarray]] = deque(maxlen=2)   # (index, params) of the last good fits
         self.energies: deque[float] = deque(maxlen=config.energy_window)
+        self.ious: deque[float] = deque(maxlen=config.energy_window)
         self.failures_in_a_row = 0
         self._fitted = False
         self.identity = [SubjectTracker(SubjectConfig(min_area=config.min_area)) for _ in self.cameras]
@@ -228,6 +233,9 @@ class Tracker:
             mode = "start"
             best = self.start(target, fits)
             restarts, recovered = 0, False
+            if self.weak(best):                         # a poor start: search around it once
+                found = self._search(target, best.params, fits, index)
+                best, restarts = max(best, found, key=_iou_key), found.hypotheses - 1
         self._fitted = True
         status = self._judge(index, best, recovered=recovered)
         model = self.model
@@ -314,12 +322,14 @@ class Tracker:
         self.failures_in_a_row = 0
         self.good.append((index, best.params))
         self.energies.append(best.energy)
+        self.ious.append(best.iou)
         return "recovered" if recovered else best.status
 
     def lose(self) -> None:
         """Forget the track: the next frame with a person starts afresh."""
         self.good.clear()
         self.energies.clear()
+        self.ious.clear()
         self.failures_in_a_row = 0
 
     # ------------------------------------------------------------------ pieces
@@ -339,17 +349,48 @@ class Tracker:
         x[j] += self.config.velocity * (x1[j] - x0[j]) * (index - i1) / (i1 - i0)
         return np.clip(x, *self.model.limits)
 
+    def usual_iou(self) -> float | None:
+        """The track's running median IoU (None before three good frames)."""
+        return statistics.median(self.ious) if len(self.ious) >= 3 else None
+
     def failed(self, res: FitResult) -> bool:
-        """IoU below the threshold, a non-finite energy, or a jump over the running median."""
-        if not (np.isfinite(res.energy) and np.isfinite(res.iou)) or res.iou < self.config.iou_threshold:
+        """A non-finite fit, an IoU below ``min_iou``, or below both ``iou_threshold`` and
+        ``iou_drop`` under the track's usual IoU (:meth:`usual_iou`), or an energy over
+        ``energy_jump`` × the running median.
+
+        Examples
+        --------
+        >>> from silpose.engine import BodyModel, Camera
+        >>> from silpose.engine.fit import FitResult
+        >>> cam = Camera.look_at((0, 1, 5), (0, 1, 0), width=64, height=48)
+        >>> tr = Tracker(BodyModel.default(), cam, SilhouetteExtractor())
+        >>> fit = lambda iou: FitResult(tr.model.rest_pose(), 1.0, {}, 3, True, "xtol", iou=iou)
+        >>> tr.failed(fit(0.7)), tr.failed(fit(0.3))    # no track yet: only min_iou
+        (False, True)
+        >>> tr.ious.extend([0.92, 0.9, 0.91])           # a clean silhouette: 0.7 is a failure
+        >>> tr.failed(fit(0.7))
+        True
+        >>> tr.lose(); tr.ious.extend([0.7, 0.72, 0.68])   # real footage, where 0.7 is usual
+        >>> tr.failed(fit(0.65)), tr.failed(fit(0.5))
+        (False, True)
+        """
+        cfg = self.config
+        if not (np.isfinite(res.energy) and np.isfinite(res.iou)) or res.iou < cfg.min_iou:
+            return True
+        usual = self.usual_iou()
+        floor = cfg.min_iou if usual is None else min(cfg.iou_threshold, usual - cfg.iou_drop)
+        if res.iou < floor:
             return True
         if len(self.energies) >= 3:
-            return res.energy > self.config.energy_jump * max(statistics.median(self.energies), 1e-9)
+            return res.energy > cfg.energy_jump * max(statistics.median(self.energies), 1e-9)
         return False
 
     def weak(self, res: FitResult) -> bool:
-        """Failed, or an IoU below ``retry_iou``: worth a search."""
-        return self.failed(res) or res.iou < self.config.retry_iou
+        """Failed, or an IoU below ``retry_iou`` and ``retry_drop`` under the usual IoU: worth a search."""
+        usual = self.usual_iou()
+        bar = self.config.retry_iou if usual is None else min(self.config.retry_iou,
+                                                              usual - self.config.retry_drop)
+        return self.failed(res) or res.iou < bar
 
     def _options(self, iterations: int | None = None, reference=None) -> dict:
         cfg = self.config

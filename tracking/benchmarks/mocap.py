@@ -28,12 +28,13 @@ CLIPS = ("walk", "run", "jump", "kick", "punch", "dance_a", "dance_b", "spin")
 VIEWS = (1, 4)
 
 
-def score(source, path, frames: int) -> tuple[dict, str]:
+def score(source, path, frames: int, config=None) -> tuple[dict, str]:
     """Track ``source`` into ``path`` and score the run against its truth: (accuracy, note)."""
     from silpose.tracking.run import track
+    from silpose.tracking.tracker import TrackerConfig
 
     t0 = time.perf_counter()
-    summary = track(source, path, progress=False, images=False)
+    summary = track(source, path, progress=False, images=False, config=config or TrackerConfig())
     seconds = time.perf_counter() - t0
     model = BodyModel.default()
     rows = eval_joints(model)
@@ -61,8 +62,9 @@ def score(source, path, frames: int) -> tuple[dict, str]:
     return acc, note
 
 
-def rows(clips=CLIPS, views=VIEWS, frames: int = 60) -> list[Row]:
-    """One row per clip and view count, each a fresh tracking run of ``frames`` frames."""
+def rows(clips=CLIPS, views=VIEWS, frames: int = 60, config=None) -> list[Row]:
+    """One row per clip and view count, each a fresh tracking run of ``frames`` frames
+    (with the tracker's ``config``, default :class:`~silpose.tracking.tracker.TrackerConfig`)."""
     from silpose.tracking.mocap import MocapSource
 
     out = []
@@ -70,7 +72,7 @@ def rows(clips=CLIPS, views=VIEWS, frames: int = 60) -> list[Row]:
         for clip in clips:
             for n_views in views:
                 source = MocapSource(clip, n_views, frames=frames)
-                acc, note = score(source, Path(tmp) / f"{clip}-{n_views}.mcap", frames)
+                acc, note = score(source, Path(tmp) / f"{clip}-{n_views}.mcap", frames, config)
                 out.append(Row("mocap", clip, "silpose", f"{n_views} view{'s' * (n_views > 1)}, {len(source)} "
                                f"frames {source.size[0]}x{source.size[1]}", accuracy=acc, note=note))
     return out
@@ -102,8 +104,15 @@ if __name__ == "__main__":  # python -m silpose.tracking.benchmarks.mocap --view
     parser.add_argument("--views", default="1,4")
     parser.add_argument("--frames", type=int, default=60)
     parser.add_argument("--json", metavar="FILE")
+    parser.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
+                        help="a TrackerConfig field for an ablation (a Python literal), e.g. reference=False")
     args = parser.parse_args()
-    found = rows(args.clips.split(","), [int(v) for v in args.views.split(",")], args.frames)
+    import ast
+
+    from silpose.tracking.tracker import TrackerConfig
+
+    config = TrackerConfig(**{k: ast.literal_eval(v) for k, v in (s.split("=", 1) for s in args.set)})
+    found = rows(args.clips.split(","), [int(v) for v in args.views.split(",")], args.frames, config)
     print(table(found))
     if args.json:
         Path(args.json).write_text(json.dumps([asdict(r) for r in found], indent=1))
