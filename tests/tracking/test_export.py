@@ -222,3 +222,29 @@ def test_bad_inputs_write_nothing(tmp_path, model, poses, capsys):
     one = write_log(tmp_path / "one.mcap", model, poses[:1], fps=None)
     with pytest.raises(UserError, match="frame rate"):
         export(one, "trc")
+
+
+def test_a_measured_body_size_is_the_motions_body(tmp_path, model, poses):
+    """A size the tracker measured and adopted (frame 1's ``body_size``) gives the motion's
+    joints; one measured but not adopted does not."""
+    from silpose.engine.body_size import scaled_body
+
+    def log_with(size, path):
+        meta = {"source": {"name": "synthetic", "fps": FPS},
+                "model": {"parts": [p.name for p in model.parts], "rings": model.rings,
+                          "segments": model.segments}}
+        with RunLog(path, metadata=meta, images=False) as log:
+            for i, x in enumerate(poses[:3]):
+                fit = {"index": i, "time_s": i / FPS, "param_names": model.param_names, "params": x.tolist(),
+                       "status": "converged", "iou": 0.9, "body_size": size if i == 1 else None}
+                log.write_frame(FrameRecord(i, i / FPS, fit))
+        return read_motion(path)
+
+    size = {"height_scale": 1.1, "width_scale": 1.05, "adopted": True}
+    person = scaled_body(model, 1.1, 1.05)[0]
+    motion = log_with(size, tmp_path / "adopted.mcap")
+    want = np.stack([person.joint_positions(x) for x in poses[:3]])
+    np.testing.assert_allclose(motion.joints(), want, atol=1e-9)
+    assert np.abs(want - np.stack([model.joint_positions(x) for x in poses[:3]])).max() > 0.05
+    kept = log_with({**size, "adopted": False}, tmp_path / "measured.mcap")
+    np.testing.assert_allclose(kept.joints(), [model.joint_positions(x) for x in poses[:3]], atol=1e-9)

@@ -30,6 +30,7 @@ VIEWS = (1, 4)
 
 def score(source, path, frames: int, config=None) -> tuple[dict, str]:
     """Track ``source`` into ``path`` and score the run against its truth: (accuracy, note)."""
+    from silpose.tracking.log.export import with_bodies
     from silpose.tracking.run import track
     from silpose.tracking.tracker import TrackerConfig
 
@@ -40,16 +41,16 @@ def score(source, path, frames: int, config=None) -> tuple[dict, str]:
     rows = eval_joints(model)
     est, true, est2, true2, ang, ious = [], [], [], [], [], []
     cam = source.camera
-    for rec in read_log(path):
+    for rec, fitted in with_bodies(read_log(path), model):   # joints of the body fitted (its size)
         x_true = np.asarray(rec.ground_truth["params"])
         j_true = np.asarray(rec.ground_truth["joints"])[rows]
         x = np.asarray(rec.fit["params"]) if rec.fit["params"] else None
-        j = model.joint_positions(x)[rows] if x is not None else np.full_like(j_true, np.inf)
+        j = fitted.joint_positions(x)[rows] if x is not None else np.full_like(j_true, np.inf)
         est.append(j)
         true.append(j_true)
         est2.append(cam.project(j).xy if x is not None else np.full((len(rows), 2), np.inf))
         true2.append(cam.project(j_true).xy)
-        ang.append(angle_errors(model, x, x_true) if x is not None else np.nan)
+        ang.append(angle_errors(fitted, x, x_true) if x is not None else np.nan)
         ious.append(rec.fit["iou"] if rec.fit["iou"] is not None else 0.0)
     acc = sequence_summary(np.array(est), np.array(true), est_2d=np.array(est2), truth_2d=np.array(true2),
                            angle_deg=np.array(ang), ious=np.array(ious))

@@ -107,22 +107,18 @@ def judge(path: Path, log_path: Path, roi=ROI, start=START, frames=FRAMES) -> di
     holds others too (:func:`reference`)."""
     from mcap.reader import make_reader
 
-    from silpose.engine import BodyModel, Camera, render_silhouette
-    from silpose.engine.body_size import scaled_body
+    from silpose.engine import Camera, render_silhouette
     from silpose.engine.metrics import iou
     from silpose.tracking.log import read_log
+    from silpose.tracking.log.export import with_bodies
 
     truth, merged_reference = reference(path, roi, start, frames)
     with open(log_path, "rb") as fh:
         meta = next(json.loads(m.data) for _, _, m in make_reader(fh).iter_messages(topics=["/config"]))
     camera = Camera.from_dict(meta["camera"] if "camera" in meta else meta["cameras"][0])
-    model = BodyModel.default()
     ious, on, merged = [], [], list(merged_reference)
-    for rec, blob in zip(read_log(log_path), truth):
+    for (rec, model), blob in zip(with_bodies(read_log(log_path)), truth):
         fit = rec.fit
-        if fit.get("body_size"):
-            model = scaled_body(BodyModel.default(), fit["body_size"]["height_scale"],
-                                fit["body_size"]["width_scale"])[0]
         if not fit["params"]:
             ious.append(0.0)
             on.append(False)

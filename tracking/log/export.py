@@ -43,7 +43,7 @@ from .reader import LogReader, read_log
 from .schema import FAILURE_STATUSES
 
 __all__ = ["DEFAULT_UNITS", "FORMATS", "UNITS", "Export", "Motion", "bvh_text", "export", "export_rows",
-           "read_motion", "table_text", "trc_text"]
+           "read_motion", "table_text", "trc_text", "with_bodies"]
 
 #: The formats, each with what it holds (the CLI's help).
 FORMATS = {"csv": "one row per frame: metrics, energy terms, timings, parameters, truth",
@@ -148,8 +148,31 @@ def _model(config: dict) -> BodyModel:
     return model
 
 
+def with_bodies(records, base: BodyModel | None = None):
+    """Each record with the body the tracker fitted it with: ``base`` (default: the default
+    body) until a frame's ``body_size`` says a measured size was adopted, that scaled body from
+    then on (:func:`~silpose.engine.body_size.scaled_body`; the joints of a pose depend on it).
+
+    Yields
+    ------
+    (record, BodyModel)
+    """
+    from silpose.engine.body_size import scaled_body
+
+    model = base or BodyModel.default()
+    start = model
+    for rec in records:
+        size = rec.fit.get("body_size") if rec.fit else None
+        if size and size.get("adopted"):
+            model = scaled_body(start, size["height_scale"], size["width_scale"])[0]
+        yield rec, model
+
+
 def read_motion(run: str | os.PathLike) -> Motion:
     """The poses of a run log (:class:`Motion`), the frames without a good fit interpolated.
+
+    The motion's body is the person's: the size the tracker measured and adopted
+    (:func:`with_bodies`), else the default body.
 
     Raises
     ------
@@ -160,7 +183,8 @@ def read_motion(run: str | os.PathLike) -> Motion:
     config = _config(run)
     model = _model(config)
     index, times, rows, good = [], [], [], []
-    for f in read_log(run):
+    body = model
+    for f, body in with_bodies(read_log(run), model):
         x = model.rest_pose()
         names, values = f.fit.get("param_names") or [], f.fit.get("params") or []
         unknown = [n for n in names if n not in model.index]
@@ -187,7 +211,7 @@ def read_motion(run: str | os.PathLike) -> Motion:
             raise UserError(f"{run} gives no frame rate (source fps) and too few frames to infer one",
                             param="run")
         fps = 1.0 / float(np.median(steps))
-    return Motion(model, np.array(index), times, params, ~good, float(fps))
+    return Motion(body, np.array(index), times, params, ~good, float(fps))
 
 
 def _rotations(model: BodyModel) -> list[list[tuple[int, int, float]]]:
