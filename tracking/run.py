@@ -29,7 +29,7 @@ from .sources import Frame
 from .tracker import Step, Tracker, TrackerConfig
 from .walker import self_calibrate, whole_source
 
-__all__ = ["Run", "Summary", "Tally", "default_camera", "open_run", "record_frame",
+__all__ = ["Run", "Summary", "Tally", "default_body", "default_camera", "open_run", "record_frame",
            "resolve_cameras", "scene", "track", "view_names"]
 
 #: Frames of the source sampled for the background's temporal median.
@@ -224,6 +224,26 @@ def _check_roi(roi, size) -> None:
         raise UserError(f"roi {tuple(roi)} lies outside the {size[0]}x{size[1]} frame", param="roi")
 
 
+#: A person this many pixels tall or more gets the default mesh; a smaller one the coarse mesh.
+FINE_MESH_PX = 200
+
+
+def default_body(roi=None) -> BodyModel:
+    """The default body, its mesh as fine as the person's size in the image needs: the default
+    15 rings × 24 segments per part, or 8 × 12 for a person (the ``roi``'s height) under
+    :data:`FINE_MESH_PX` pixels tall, where a ring of the finer mesh spans under two pixels of
+    a limb (and an LM iteration costs about 1.5 × as much, docs/BENCHMARKS.md).
+
+    Examples
+    --------
+    >>> default_body().rings, default_body((250, 214, 40, 100)).rings
+    (15, 8)
+    """
+    if roi is not None and roi[3] < FINE_MESH_PX:
+        return BodyModel.default(rings=8, segments=12)
+    return BodyModel.default()
+
+
 def open_run(source, *, frames: int | None = None, start: int = 0, init=None, camera=None, roi=None,
              background=None, config: TrackerConfig = TrackerConfig(),
              model: BodyModel | None = None) -> Run:
@@ -237,7 +257,7 @@ def open_run(source, *, frames: int | None = None, start: int = 0, init=None, ca
     if roi is not None:
         _check_roi(roi, source.size)
         roi = tuple(int(v) for v in roi)
-    model = model or BodyModel.default()
+    model = model or default_body(roi)
     calibration = None
     if camera is None and getattr(source, "camera", None) is None and not getattr(source, "cameras", None):
         extractors, background_note = _extractors(source, background, config, 1)

@@ -20,13 +20,14 @@ processing. :class:`Tracker` supplies both around
    refined in batches (:func:`~silpose.engine.search.search_frame`,
    Sminchisescu & Triggs 2001, 2003); the better of the two wins
    (``recovered`` when the search did), and a frame that still fails is
-   logged ``failed``. A weak but not failed fit (IoU below ``retry_iou``)
-   searches too;
+   logged ``failed``. A weak but not failed fit (an IoU a little under the
+   usual) searches too;
 5. with no track yet (the first frame, after the person left, after
    ``reinit_after`` failures in a row) *start* automatically: an upright body
    stood where the silhouette's box meets the floor, at several headings and
-   leg/arm configurations, all fitted in one batch
-   (:func:`~silpose.engine.fit.fit_batch`), the best refined in another.
+   leg and arm configurations (arms down, out, up), all fitted in one batch
+   (:func:`~silpose.engine.fit.fit_batch`), the best refined in another; a
+   weak start is searched once.
 
 :func:`silpose.tracking.run.track` runs a whole source through a tracker into
 a run log.
@@ -34,6 +35,7 @@ a run log.
 
 from __future__ import annotations
 
+import itertools
 import math
 import statistics
 import time
@@ -78,8 +80,10 @@ class TrackerConfig:
     search_rounds: int = 2                  #: its rounds
     reinit_after: int = 3                   #: failures in a row before a fresh start
     start_headings_deg: tuple = tuple(range(-150, 181, 30))
+    start_arms_deg: tuple = (90.0, 160.0)   #: arms raised sideways (besides down) in the start's candidates
     seed: int = 0                           #: of the search's samples
     velocity: float = 0.5                   #: damping of the constant-velocity prediction
+    root_velocity: float = 0.5              #: ... of the root's (position, heading, tilt)
     reference: bool = True                  #: pull each fit weakly towards its prediction
     reference_sigma_deg: float = 30.0       #: ... by this much per joint angle
     reference_sigma_root_deg: float = 3.0   #: ... and per root rotation (heading and tilt change slowly)
@@ -346,7 +350,8 @@ class Tracker:
         (i0, x0) = self.good[0]
         x = x1.copy()
         j = self.model.joint_mask
-        x[j] += self.config.velocity * (x1[j] - x0[j]) * (index - i1) / (i1 - i0)
+        damping = np.where(np.arange(x.size) < 6, self.config.root_velocity, self.config.velocity)[j]
+        x[j] += damping * (x1[j] - x0[j]) * (index - i1) / (i1 - i0)
         return np.clip(x, *self.model.limits)
 
     def usual_iou(self) -> float | None:
@@ -429,6 +434,8 @@ class Tracker:
             init, self.init = self.init, None
             return self._fit(target, init, fits, reference=init)
         candidates = self.start_candidates(target[0].silhouette)   # the first view's, seen (step)
+        # (ranking them on a coarser mesh at half resolution, as the search screens, picked worse
+        # starts: the demo's walker 216 mm against 81 mm over 30 frames)
         quick = sorted(self._fits(target, candidates, fits, self.config.start_iterations),
                        key=_iou_key, reverse=True)
         chosen = [q.params for q in quick[: self.config.start_refine]]
@@ -441,7 +448,8 @@ class Tracker:
         (the feet); when its ray does not reach the floor, the depth comes from
         the box height against the model's height. Each heading of
         ``start_headings_deg`` is tried standing, and in mid-stride with either
-        leg forward (arms swinging opposite), its lowest point on the floor.
+        leg forward (arms swinging opposite), each with the arms down and raised
+        sideways to each of ``start_arms_deg``, its lowest point on the floor.
         """
         ys, xs = np.nonzero(mask)
         u, v = 0.5 * (xs.min() + xs.max()), float(ys.max())
@@ -455,11 +463,12 @@ class Tracker:
         for lead, trail in (("l", "r"), ("r", "l")):
             strides.append({f"{lead}_hip_x": 20 * D, f"{trail}_hip_x": -15 * D, f"{trail}_knee": 20 * D,
                             f"{lead}_shoulder_x": -15 * D, f"{trail}_shoulder_x": 15 * D})
+        arms = [{}] + [{"l_shoulder_z": a * D, "r_shoulder_z": a * D} for a in self.config.start_arms_deg]
         lo, hi = self.model.limits
         out = []
         for h in self.config.start_headings_deg:
-            for legs in strides:
-                x = np.clip(self.model.pose(base, root_ry=h * D, **legs), lo, hi)
+            for legs, lift in itertools.product(strides, arms):
+                x = np.clip(self.model.pose(base, root_ry=h * D, **{**legs, **lift}), lo, hi)
                 x[self.model.index["root_ty"]] -= self.model.mesh(x).vertices[:, 1].min()  # feet down
                 out.append(x)
         return out

@@ -72,7 +72,8 @@ def fit(iou_value, energy=1.0):
 
 # ----------------------------------------------------------------------------- parts, no fit needed
 def test_constant_velocity_prediction_is_clipped_to_the_limits():
-    tr = Tracker(MODEL, DemoSource(frames=1).camera, SilhouetteExtractor(), config=TrackerConfig(velocity=1.0))
+    tr = Tracker(MODEL, DemoSource(frames=1).camera, SilhouetteExtractor(),
+                 config=TrackerConfig(velocity=1.0, root_velocity=1.0))
     a = MODEL.pose(l_knee=0.2, root_tx=0.0)
     b = MODEL.pose(l_knee=0.5, root_tx=0.1)
     tr.good.extend([(4, a), (5, b)])
@@ -81,9 +82,11 @@ def test_constant_velocity_prediction_is_clipped_to_the_limits():
     assert tr.predict(7)[MODEL.index["root_tx"]] == pytest.approx(0.3)          # over a gap, per frame
     tr.good.extend([(6, MODEL.pose(l_knee=2.5))])
     assert tr.predict(7)[MODEL.index["l_knee"]] == pytest.approx(MODEL.limits[1][MODEL.index["l_knee"]])
-    damped = Tracker(MODEL, DemoSource(frames=1).camera, SilhouetteExtractor(), config=TrackerConfig(velocity=0.5))
+    damped = Tracker(MODEL, DemoSource(frames=1).camera, SilhouetteExtractor(),
+                     config=TrackerConfig(velocity=0.5, root_velocity=0.25))
     damped.good.extend([(4, a), (5, b)])
     assert damped.predict(6)[MODEL.index["l_knee"]] == pytest.approx(0.65)
+    assert damped.predict(6)[MODEL.index["root_tx"]] == pytest.approx(0.125)   # the root's own damping
     shaped = MODEL.pose(b, **{"chest.a1": 0.2})
     damped.good.extend([(5, a), (6, shaped)])
     assert damped.predict(7)[MODEL.index["chest.a1"]] == pytest.approx(0.2)  # shape is not extrapolated
@@ -104,7 +107,7 @@ def test_automatic_start_stands_the_body_where_the_silhouette_meets_the_floor():
     tr = Tracker(MODEL, demo.camera, SilhouetteExtractor(demo.background))
     mask = render_silhouette(demo.model, demo.truth(0), demo.camera)
     cands = tr.start_candidates(mask)
-    assert len(cands) == len(tr.config.start_headings_deg) * 3
+    assert len(cands) == len(tr.config.start_headings_deg) * 3 * (1 + len(tr.config.start_arms_deg))
     true_root = demo.truth(0)[:3]
     for x in cands:
         MODEL.check(x)
