@@ -12,22 +12,20 @@ processing. :class:`Tracker` supplies both around
 3. *predict* the pose at constant velocity in parameter space from the last
    good frames, clipped to the joint limits, and *fit* from there (the
    distance field of sec. 4.2 is built inside the fit, timed as ``distance``);
-4. *detect failure*, an IoU of model and silhouette well below what this
-   track usually reaches (the running median of its good frames: how well a
-   body explains a silhouette depends on the footage, its shadows, clothes and
-   resolution) or an energy far above the running median, and *recover* by searching beyond the fit's basin: hypotheses
+4. *detect failure*, an IoU of model and silhouette below
+   ``iou_threshold`` or an energy far above the running median of the good
+   frames, and *recover* by searching beyond the fit's basin: hypotheses
    sampled along its inflated covariance plus kinematic flips of the limbs,
    refined in batches (:func:`~silpose.engine.search.search_frame`,
    Sminchisescu & Triggs 2001, 2003); the better of the two wins
    (``recovered`` when the search did), and a frame that still fails is
-   logged ``failed``. A weak but not failed fit (an IoU a little under the
-   usual) searches too;
+   logged ``failed``. A weak but not failed fit (IoU below ``retry_iou``)
+   searches too;
 5. with no track yet (the first frame, after the person left, after
    ``reinit_after`` failures in a row) *start* automatically: an upright body
    stood where the silhouette's box meets the floor, at several headings and
    leg and arm configurations (arms down, out, up), all fitted in one batch
-   (:func:`~silpose.engine.fit.fit_batch`), the best refined in another; a
-   weak start is searched once.
+   (:func:`~silpose.engine.fit.fit_batch`), the best refined in another.
 
 :func:`silpose.tracking.run.track` runs a whole source through a tracker into
 a run log.
@@ -69,13 +67,10 @@ class TrackerConfig:
     start_refine: int = 3                   #: best candidates then fitted to the end
     smoothing: float | None = None          #: skeleton pruning threshold (None: automatic)
     min_area: int = 300                     #: px; a smaller subject counts as no person
-    min_iou: float = 0.4                    #: a fit below this IoU has failed, whatever the track
-    iou_threshold: float = 0.75             #: ... as has one below this and ``iou_drop`` under the usual
-    iou_drop: float = 0.12                  #: ... IoU of the track (the running median of its good frames)
-    retry_iou: float = 0.88                 #: below this IoU and ``retry_drop`` under the usual one,
-    retry_drop: float = 0.03                #: ... the search is tried too (the best fit wins)
-    energy_jump: float = 4.0                #: a fit above this × the running median energy has failed
-    energy_window: int = 15                 #: good frames in the running medians
+    iou_threshold: float = 0.75             #: a fit below this IoU has failed
+    retry_iou: float = 0.88                 #: below this IoU the search is tried too (the best fit wins)
+    energy_jump: float = 4.0                #: ... as has one above this × the running median
+    energy_window: int = 15                 #: good frames in the running median
     search_hypotheses: int = 32             #: hypotheses per round of a weak frame's search
     search_rounds: int = 2                  #: its rounds
     reinit_after: int = 3                   #: failures in a row before a fresh start
@@ -172,7 +167,6 @@ class Tracker:
         self.roi = roi
         self.good: deque[tuple[int, np.ndarray]] = deque(maxlen=2)   # (index, params) of the last good fits
         self.energies: deque[float] = deque(maxlen=config.energy_window)
-        self.ious: deque[float] = deque(maxlen=config.energy_window)
         self.failures_in_a_row = 0
         self._fitted = False
         self.identity = [SubjectTracker(SubjectConfig(min_area=config.min_area)) for _ in self.cameras]
@@ -237,9 +231,6 @@ class Tracker:
             mode = "start"
             best = self.start(target, fits)
             restarts, recovered = 0, False
-            if self.weak(best):                         # a poor start: search around it once
-                found = self._search(target, best.params, fits, index)
-                best, restarts = max(best, found, key=_iou_key), found.hypotheses - 1
         self._fitted = True
         status = self._judge(index, best, recovered=recovered)
         model = self.model
@@ -326,23 +317,22 @@ class Tracker:
         self.failures_in_a_row = 0
         self.good.append((index, best.params))
         self.energies.append(best.energy)
-        self.ious.append(best.iou)
         return "recovered" if recovered else best.status
 
     def lose(self) -> None:
         """Forget the track: the next frame with a person starts afresh."""
         self.good.clear()
         self.energies.clear()
-        self.ious.clear()
         self.failures_in_a_row = 0
 
     # ------------------------------------------------------------------ pieces
     def predict(self, index: int) -> np.ndarray:
         """Constant velocity of the joint parameters from the last two good fits, within the limits.
 
-        The velocity is damped by ``config.velocity`` (parameters the silhouette
-        does not see would otherwise keep drifting); shape and proportions are
-        carried over unchanged.
+        The velocity is damped by ``config.velocity`` for the joints (parameters
+        the silhouette does not see would otherwise keep drifting) and by
+        ``root_velocity`` for the root; shape and proportions are carried over
+        unchanged.
         """
         (i1, x1) = self.good[-1]
         if len(self.good) < 2:
@@ -354,48 +344,17 @@ class Tracker:
         x[j] += damping * (x1[j] - x0[j]) * (index - i1) / (i1 - i0)
         return np.clip(x, *self.model.limits)
 
-    def usual_iou(self) -> float | None:
-        """The track's running median IoU (None before three good frames)."""
-        return statistics.median(self.ious) if len(self.ious) >= 3 else None
-
     def failed(self, res: FitResult) -> bool:
-        """A non-finite fit, an IoU below ``min_iou``, or below both ``iou_threshold`` and
-        ``iou_drop`` under the track's usual IoU (:meth:`usual_iou`), or an energy over
-        ``energy_jump`` × the running median.
-
-        Examples
-        --------
-        >>> from silpose.engine import BodyModel, Camera
-        >>> from silpose.engine.fit import FitResult
-        >>> cam = Camera.look_at((0, 1, 5), (0, 1, 0), width=64, height=48)
-        >>> tr = Tracker(BodyModel.default(), cam, SilhouetteExtractor())
-        >>> fit = lambda iou: FitResult(tr.model.rest_pose(), 1.0, {}, 3, True, "xtol", iou=iou)
-        >>> tr.failed(fit(0.7)), tr.failed(fit(0.3))    # no track yet: only min_iou
-        (False, True)
-        >>> tr.ious.extend([0.92, 0.9, 0.91])           # a clean silhouette: 0.7 is a failure
-        >>> tr.failed(fit(0.7))
-        True
-        >>> tr.lose(); tr.ious.extend([0.7, 0.72, 0.68])   # real footage, where 0.7 is usual
-        >>> tr.failed(fit(0.65)), tr.failed(fit(0.5))
-        (False, True)
-        """
-        cfg = self.config
-        if not (np.isfinite(res.energy) and np.isfinite(res.iou)) or res.iou < cfg.min_iou:
-            return True
-        usual = self.usual_iou()
-        floor = cfg.min_iou if usual is None else min(cfg.iou_threshold, usual - cfg.iou_drop)
-        if res.iou < floor:
+        """IoU below the threshold, a non-finite energy, or a jump over the running median."""
+        if not (np.isfinite(res.energy) and np.isfinite(res.iou)) or res.iou < self.config.iou_threshold:
             return True
         if len(self.energies) >= 3:
-            return res.energy > cfg.energy_jump * max(statistics.median(self.energies), 1e-9)
+            return res.energy > self.config.energy_jump * max(statistics.median(self.energies), 1e-9)
         return False
 
     def weak(self, res: FitResult) -> bool:
-        """Failed, or an IoU below ``retry_iou`` and ``retry_drop`` under the usual IoU: worth a search."""
-        usual = self.usual_iou()
-        bar = self.config.retry_iou if usual is None else min(self.config.retry_iou,
-                                                              usual - self.config.retry_drop)
-        return self.failed(res) or res.iou < bar
+        """Failed, or an IoU below ``retry_iou``: worth a search."""
+        return self.failed(res) or res.iou < self.config.retry_iou
 
     def _options(self, iterations: int | None = None, reference=None) -> dict:
         cfg = self.config
@@ -434,8 +393,6 @@ class Tracker:
             init, self.init = self.init, None
             return self._fit(target, init, fits, reference=init)
         candidates = self.start_candidates(target[0].silhouette)   # the first view's, seen (step)
-        # (ranking them on a coarser mesh at half resolution, as the search screens, picked worse
-        # starts: the demo's walker 216 mm against 81 mm over 30 frames)
         quick = sorted(self._fits(target, candidates, fits, self.config.start_iterations),
                        key=_iou_key, reverse=True)
         chosen = [q.params for q in quick[: self.config.start_refine]]

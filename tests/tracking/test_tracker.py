@@ -94,8 +94,6 @@ def test_constant_velocity_prediction_is_clipped_to_the_limits():
 
 def test_failure_detection():
     tr = Tracker(MODEL, DemoSource(frames=1).camera, SilhouetteExtractor(), config=TrackerConfig())
-    assert not tr.failed(fit(0.7)) and tr.failed(fit(0.3))       # no track yet: only min_iou
-    tr.ious.extend([0.9, 0.92, 0.91])
     assert tr.failed(fit(0.7)) and not tr.failed(fit(0.8))
     assert tr.failed(fit(float("nan"))) and tr.failed(fit(0.9, float("nan")))
     tr.energies.extend([1.0, 1.2, 0.9])
