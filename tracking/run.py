@@ -23,10 +23,10 @@ from silpose.engine.silhouette import SilhouetteExtractor
 from silpose.errors import UserError
 
 from .annotate import annotations, calibration, status_text
+from .defaults import default_body, default_camera
 from .outputs import check_outputs, inputs_of, paths_in
 from .log import Ellipsoid, FrameRecord, Joint, RunLog, ViewRecord
 from .sources import Frame
-from .defaults import default_body, default_camera
 from .tracker import Step, Tracker, TrackerConfig
 from .walker import self_calibrate, whole_source
 

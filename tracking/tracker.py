@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from silpose.engine import BodyModel, Camera, render_silhouette
+from silpose.engine.anatomy import ROOT_DOFS
 from silpose.engine.body_size import BodySize, estimate_body_size, scaled_body
 from silpose.engine.fit import FitResult, fit_batch, fit_frame
 from silpose.engine.search import search_frame
@@ -340,7 +341,8 @@ class Tracker:
         (i0, x0) = self.good[0]
         x = x1.copy()
         j = self.model.joint_mask
-        damping = np.where(np.arange(x.size) < 6, self.config.root_velocity, self.config.velocity)[j]
+        root = np.arange(x.size) < len(ROOT_DOFS)
+        damping = np.where(root, self.config.root_velocity, self.config.velocity)[j]
         x[j] += damping * (x1[j] - x0[j]) * (index - i1) / (i1 - i0)
         return np.clip(x, *self.model.limits)
 

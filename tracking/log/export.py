@@ -159,12 +159,12 @@ def with_bodies(records, base: BodyModel | None = None):
     """
     from silpose.engine.body_size import scaled_body
 
-    model = base or BodyModel.default()
-    start = model
+    base = base or BodyModel.default()
+    model = base
     for rec in records:
         size = rec.fit.get("body_size") if rec.fit else None
         if size and size.get("adopted"):
-            model = scaled_body(start, size["height_scale"], size["width_scale"])[0]
+            model = scaled_body(base, size["height_scale"], size["width_scale"])[0]
         yield rec, model
 
 
