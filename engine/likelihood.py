@@ -108,9 +108,27 @@ class Field:
 
 
 class Observation:
-    """One view's silhouette and what the terms sample on it, computed once per frame."""
+    """One view's silhouette and what the terms sample on it, computed once per frame.
 
-    def __init__(self, camera: Camera, silhouette):
+    ``pixel_scale`` is the length, in pixels, of one unit of the distance terms
+    (``attraction``, ``explanation``): their residuals are divided by it, so that
+    their σ hold in the silhouette's own size rather than in pixels. At 1 (the
+    default) σ is in pixels. A tracker passes the subject's height over the
+    height that σ was set for, so that a person far from the camera (fewer
+    pixels for the same error) is not held by the priors more than a near one.
+
+    Examples
+    --------
+    >>> cam = Camera.look_at((0, 1, 5), (0, 1, 0), width=64, height=48)
+    >>> mask = np.zeros((48, 64), bool); mask[10:40, 28:36] = True
+    >>> obs = Observation(cam, mask, pixel_scale=0.5)
+    >>> obs.area, obs.pixel_scale
+    (240.0, 0.5)
+    """
+
+    def __init__(self, camera: Camera, silhouette, *, pixel_scale: float = 1.0):
+        if not (np.isfinite(pixel_scale) and pixel_scale > 0):
+            raise ValueError(f"pixel_scale must be a positive number, got {pixel_scale}")
         mask = np.asarray(silhouette)
         if mask.dtype != bool:
             raise ValueError(f"silhouette must be a bool mask, got dtype {mask.dtype}")
@@ -120,6 +138,7 @@ class Observation:
         self.camera = camera
         self.silhouette = mask
         self.area = float(mask.sum())
+        self.pixel_scale = float(pixel_scale)
 
     @cached_property
     def distance(self) -> Field:
@@ -361,7 +380,9 @@ def _squared(view: ModelView, field: Field, sigma: float) -> Term:
 
 @_term
 def attraction(view: ModelView, obs: Observation, sigma: float, *, power: int = ATTRACTION_POWER) -> Term:
-    """e_s = (1/2σ²) (1/N) Σ_i D(r_i)^p, eq. 9–10, with g of eq. 12 and H of eq. 13.
+    """e_s = (1/2σ²) (1/N) Σ_i (D(r_i)/s)^p, eq. 9–10, with g of eq. 12 and H of eq. 13.
+
+    s is the observation's ``pixel_scale`` (1: D in pixels, as the paper has it).
 
     ``power=1`` is the paper's e_si = D(r_i), with H = Σ Jᵀ ∂²D/∂r² J (eq. 13);
     ``power=2`` (default) squares it and takes the Gauss–Newton Hessian
@@ -374,14 +395,14 @@ def attraction(view: ModelView, obs: Observation, sigma: float, *, power: int = 
     so that H stays positive semi-definite.
     """
     if power == 2:
-        return (yield from _squared(view, obs.distance, sigma))
+        return (yield from _squared(view, obs.distance, sigma * obs.pixel_scale))
     if power != 1:
         raise ValueError(f"attraction power must be 1 or 2, got {power}")
     sampled = _sampled(view, obs.distance, hessian=True)
     if sampled is None:
         return Term.zero(view.n_columns)
     nodes, value, grad, hess, w0 = sampled
-    w = _scale(sigma) * w0
+    w = _scale(sigma) * w0 / obs.pixel_scale
     g, H = accumulate(view.J.dense[nodes], grad, _psd(hess))
     return Term(w * float(value.sum()), w * g, w * H)
 
@@ -396,7 +417,9 @@ def inside(view: ModelView, obs: Observation, sigma: float) -> Term:
 # ----------------------------------------------------------------------------- explanation
 @_term
 def explanation(view: ModelView, obs: Observation, sigma: float, *, max_pixels: int = 4000) -> Term:
-    """Ours: (1/2σ²) (1/S_g) Σ_b |r_n(b) − b|² over silhouette pixels b the model misses.
+    """Ours: (1/2σ²) (1/S_g) Σ_b |r_n(b) − b|²/s² over silhouette pixels b the model misses.
+
+    s is the observation's ``pixel_scale``.
 
     n(b) is the model node in front of the camera nearest to b (exact, sub-pixel:
     :func:`~silpose.kernels.nearest_points` over the nodes' image points; among
@@ -415,7 +438,7 @@ def explanation(view: ModelView, obs: Observation, sigma: float, *, max_pixels: 
     node = nodes[nearest_points(view.projection.xy[nodes], missed)[0]]
     r = view.projection.xy[node] - missed                         # (M, 2) residual vectors
     g, H = yield np.repeat(node, 2), np.tile(np.eye(2), (node.size, 1)), r.ravel()  # rows x, y per pixel
-    w = _scale(sigma) * stride / obs.area
+    w = _scale(sigma * obs.pixel_scale) * stride / obs.area
     return Term(w * float((r**2).sum()), 2 * w * g, 2 * w * H)
 
 

@@ -138,14 +138,15 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
 
 def half_resolution(observation: Observation) -> Observation:
     """The view at half the resolution (each 2 × 2 block of pixels one, set when two or more of
-    them are), for screening: a quarter of the pixels to rasterise and to explain."""
+    them are), for screening: a quarter of the pixels to rasterise and to explain; its
+    ``pixel_scale`` halved, so that the distance terms weigh what they weigh at full size."""
     cam, mask = observation.camera, observation.silhouette
     h, w = cam.height // 2, cam.width // 2
     if h < 16 or w < 16:
         return observation
     half = Camera(cam.fx / 2, cam.fy / 2, (cam.cx - 0.5) / 2, (cam.cy - 0.5) / 2, w, h, cam.R, cam.t, cam.near)
     blocks = mask[:2 * h, :2 * w].reshape(h, 2, w, 2).sum(axis=(1, 3))
-    return Observation(half, blocks >= 2)
+    return Observation(half, blocks >= 2, pixel_scale=observation.pixel_scale / 2)
 
 
 def screening_model(model: BodyModel) -> BodyModel:

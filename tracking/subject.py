@@ -155,13 +155,15 @@ class SubjectTracker:
         if merged:
             blob = blob & near & mine
         else:
-            blob = self._with_fragments(blob, labels, stats, k, near)
+            blob = self._with_fragments(blob, labels, stats, k, near, image)
         colour = self.appearance.distance(image, blob)
         if colour > cfg.max_colour:
             return self._lose(len(ids), empty, colour)
         self.state = "merged" if merged else "tracking"
-        # the colours and sizes learn only from frames where the subject is surely alone
-        self._seen(blob, image, update=not merged and area <= cfg.learn_ratio * alone)
+        # the colours and sizes learn only from frames where the subject is surely alone, the
+        # colours only from the pixels the prediction covers (not another person's touching it)
+        self._seen(blob, image, update=not merged and area <= cfg.learn_ratio * alone,
+                   colours=None if prior is None else blob & np.asarray(prior, bool))
         reason = ("largest overlap with prior" if prior is not None
                   else "largest overlap with the last mask moved")
         if merged:
@@ -183,7 +185,7 @@ class SubjectTracker:
         k = max(ids, key=lambda k: (score[k], stats[k, cv2.CC_STAT_AREA]))
         if score[k] == 0:
             return empty, SubjectState("lost", len(ids), None, None, None)
-        blob = self._with_fragments(labels == k, labels, stats, k, None)
+        blob = self._with_fragments(labels == k, labels, stats, k)
         self.state = "tracking"
         self._seen(blob, image, update=True)
         return blob, SubjectState("tracking", len(ids), 0.0, None, _bbox(blob), reason)
@@ -224,16 +226,24 @@ class SubjectTracker:
         share = np.bincount(labels[region], minlength=len(stats)) / stats[:, cv2.CC_STAT_AREA]
         out = share >= cfg.piece_inside
         out[[0, k]] = False
-        for i in np.flatnonzero(out):
-            piece = labels == i
-            mine = self.appearance.likely(image, piece, cfg.colour_floor).sum()
-            out[i] = mine >= cfg.piece_colour * piece.sum()
+        out[np.flatnonzero(out)] = self._of_colour(labels, np.flatnonzero(out), image)
         return out
 
-    def _with_fragments(self, blob, labels, stats, k, near):
+    def _of_colour(self, labels, ids, image) -> np.ndarray:
+        """Whether each component of ``ids`` has ``piece_colour`` of its pixels of the subject's colours."""
+        cfg = self.config
+        out = np.zeros(len(ids), bool)
+        for n, i in enumerate(ids):
+            piece = labels == i
+            out[n] = self.appearance.likely(image, piece, cfg.colour_floor).sum() >= cfg.piece_colour * piece.sum()
+        return out
+
+    def _with_fragments(self, blob, labels, stats, k, near=None, image=None):
         """``blob`` with the small pieces of the same person split off it (a thin shin opened
         away, a pole in front): components under ``fragment_area`` × its area whose boxes lie
-        in its box grown by ``fragment_margin`` × its height, and that touch ``near`` if given."""
+        in its box grown by ``fragment_margin`` × its height, and, once the subject is known,
+        that touch ``near`` and are of the subject's colours (a piece of another person
+        passing behind is not; learned once, it would teach the subject their colours)."""
         cfg = self.config
         x, y, w, h = (int(v) for v in stats[k, :4])
         m = cfg.fragment_margin * h
@@ -244,16 +254,17 @@ class SubjectTracker:
         pieces = pieces[pieces != 0]
         if near is not None and pieces.size:
             pieces = np.intersect1d(pieces, np.unique(labels[near]))
+            pieces = pieces[self._of_colour(labels, pieces, image)]
         return blob | np.isin(labels, pieces) if pieces.size else blob
 
-    def _seen(self, blob, image, *, update: bool):
+    def _seen(self, blob, image, *, update: bool, colours=None):
         ys, xs = np.nonzero(blob)
         centroid = np.array([xs.mean(), ys.mean()])
         if self._last is not None and self.state != "reacquired":
             self._motion = centroid - self._last[1]
         self._last = (blob, centroid, float(ys.max() - ys.min() + 1), int(blob.sum()))
         if update:
-            self.appearance.update(image, blob)
+            self.appearance.update(image, blob if colours is None or not colours.any() else colours)
             self._sizes.append(self._last[2:])
 
     def _height(self) -> float:

@@ -12,20 +12,22 @@ processing. :class:`Tracker` supplies both around
 3. *predict* the pose at constant velocity in parameter space from the last
    good frames, clipped to the joint limits, and *fit* from there (the
    distance field of sec. 4.2 is built inside the fit, timed as ``distance``);
-4. *detect failure*, an IoU of model and silhouette below
-   ``iou_threshold`` or an energy far above the running median of the good
-   frames, and *recover* by searching beyond the fit's basin: hypotheses
+4. *detect failure*, an IoU of model and silhouette well below what this
+   track usually reaches (the running median of its good frames: how well a
+   body explains a silhouette depends on the footage, its shadows, clothes and
+   resolution) or an energy far above the running median, and *recover* by searching beyond the fit's basin: hypotheses
    sampled along its inflated covariance plus kinematic flips of the limbs,
    refined in batches (:func:`~silpose.engine.search.search_frame`,
    Sminchisescu & Triggs 2001, 2003); the better of the two wins
    (``recovered`` when the search did), and a frame that still fails is
-   logged ``failed``. A weak but not failed fit (IoU below ``retry_iou``)
-   searches too;
+   logged ``failed``. A weak but not failed fit (an IoU a little under the
+   usual) searches too;
 5. with no track yet (the first frame, after the person left, after
    ``reinit_after`` failures in a row) *start* automatically: an upright body
    stood where the silhouette's box meets the floor, at several headings and
    leg and arm configurations (arms down, out, up), all fitted in one batch
-   (:func:`~silpose.engine.fit.fit_batch`), the best refined in another.
+   (:func:`~silpose.engine.fit.fit_batch`), the best refined in another; a
+   weak start is searched once.
 
 :func:`silpose.tracking.run.track` runs a whole source through a tracker into
 a run log.
@@ -68,10 +70,13 @@ class TrackerConfig:
     start_refine: int = 3                   #: best candidates then fitted to the end
     smoothing: float | None = None          #: skeleton pruning threshold (None: automatic)
     min_area: int = 300                     #: px; a smaller subject counts as no person
-    iou_threshold: float = 0.75             #: a fit below this IoU has failed
-    retry_iou: float = 0.88                 #: below this IoU the search is tried too (the best fit wins)
-    energy_jump: float = 4.0                #: ... as has one above this × the running median
-    energy_window: int = 15                 #: good frames in the running median
+    min_iou: float = 0.4                    #: a fit below this IoU has failed, whatever the track
+    iou_threshold: float = 0.75             #: ... as has one below this and ``iou_drop`` under the usual
+    iou_drop: float = 0.12                  #: ... IoU of the track (the running median of its good frames)
+    retry_iou: float = 0.88                 #: below this IoU and ``retry_drop`` under the usual one,
+    retry_drop: float = 0.03                #: ... the search is tried too (the best fit wins)
+    energy_jump: float = 4.0                #: a fit above this × the running median energy has failed
+    energy_window: int = 15                 #: good frames in the running medians
     search_hypotheses: int = 32             #: hypotheses per round of a weak frame's search
     search_rounds: int = 2                  #: its rounds
     reinit_after: int = 3                   #: failures in a row before a fresh start
@@ -87,6 +92,8 @@ class TrackerConfig:
     rest_prior: bool = True                 #: broad anatomical prior (keeps hidden limbs plausible)
     body_size_frames: int = 8               #: good frames of the subject alone measuring its size (0: never)
     body_size_range: tuple = (0.8, 1.2)     #: height scales adopted (outside: logged, not used)
+    sigma_height_px: float | None = 200.0   #: subject height in px down to which the distance terms' σ hold
+                                            #: in pixels (below, in units of the height; None: always pixels)
 
 
 @dataclass
@@ -168,6 +175,7 @@ class Tracker:
         self.roi = roi
         self.good: deque[tuple[int, np.ndarray]] = deque(maxlen=2)   # (index, params) of the last good fits
         self.energies: deque[float] = deque(maxlen=config.energy_window)
+        self.ious: deque[float] = deque(maxlen=config.energy_window)
         self.failures_in_a_row = 0
         self._fitted = False
         self.identity = [SubjectTracker(SubjectConfig(min_area=config.min_area)) for _ in self.cameras]
@@ -217,7 +225,7 @@ class Tracker:
         masks = [smooth_silhouette(r, self.config.smoothing) if v in seen else np.zeros_like(r)
                  for v, r in enumerate(raws)]
         # each Observation's distance field serves every fit of the frame
-        target = [Observation(self.cameras[v], masks[v]) for v in seen]
+        target = [Observation(self.cameras[v], masks[v], pixel_scale=self._pixel_scale(masks[v])) for v in seen]
         lap("smooth")
         fits: list[FitResult] = []
         if tracking:
@@ -232,6 +240,9 @@ class Tracker:
             mode = "start"
             best = self.start(target, fits)
             restarts, recovered = 0, False
+            if self.weak(best):                         # a poor start: search around it once
+                found = self._search(target, best.params, fits, index)
+                best, restarts = max(best, found, key=_iou_key), found.hypotheses - 1
         self._fitted = True
         status = self._judge(index, best, recovered=recovered)
         model = self.model
@@ -247,6 +258,30 @@ class Tracker:
             view_ious[v] = iou(fitted, masks[v])
         return Step(index, status, mode, masks, best, subjects, restarts, timings, view_ious,
                     identities, size)
+
+    def _pixel_scale(self, mask: np.ndarray) -> float:
+        """The distance terms' unit in this view (:class:`~silpose.engine.likelihood.Observation`):
+        1 for a silhouette ``sigma_height_px`` tall or taller, else its height over that.
+
+        The data terms count pixels, the priors metres and radians: without this, a
+        person 85 px tall weighs the priors (200/85)² ≈ 5.5 times more against the
+        data than the same person 200 px tall, and the fit lags the prediction
+        (the height measured, not the model's projected one, which an estimated
+        camera can get wrong: on real footage that did worse, 0.62 IoU against 0.64).
+
+        Examples
+        --------
+        >>> from silpose.engine import BodyModel, Camera
+        >>> tr = Tracker(BodyModel.default(), Camera.look_at((0, 1, 5), (0, 1, 0), width=64, height=48),
+        ...              SilhouetteExtractor())
+        >>> mask = np.zeros((480, 640), bool); mask[100:150] = True
+        >>> tr._pixel_scale(mask), tr._pixel_scale(np.ones((480, 640), bool))
+        (0.25, 1.0)
+        """
+        rows = np.flatnonzero(mask.any(axis=1))
+        if self.config.sigma_height_px is None or rows.size == 0:
+            return 1.0
+        return min(1.0, float(rows[-1] - rows[0] + 1) / self.config.sigma_height_px)
 
     def _measure_size(self, status: str, mask: np.ndarray, params: np.ndarray, identity) -> BodySize | None:
         """After ``body_size_frames`` good frames with the subject alone in the first view, the
@@ -318,12 +353,14 @@ class Tracker:
         self.failures_in_a_row = 0
         self.good.append((index, best.params))
         self.energies.append(best.energy)
+        self.ious.append(best.iou)
         return "recovered" if recovered else best.status
 
     def lose(self) -> None:
         """Forget the track: the next frame with a person starts afresh."""
         self.good.clear()
         self.energies.clear()
+        self.ious.clear()
         self.failures_in_a_row = 0
 
     # ------------------------------------------------------------------ pieces
@@ -346,17 +383,48 @@ class Tracker:
         x[j] += damping * (x1[j] - x0[j]) * (index - i1) / (i1 - i0)
         return np.clip(x, *self.model.limits)
 
+    def usual_iou(self) -> float | None:
+        """The track's running median IoU (None before five good frames)."""
+        return statistics.median(self.ious) if len(self.ious) >= 5 else None
+
     def failed(self, res: FitResult) -> bool:
-        """IoU below the threshold, a non-finite energy, or a jump over the running median."""
-        if not (np.isfinite(res.energy) and np.isfinite(res.iou)) or res.iou < self.config.iou_threshold:
+        """A non-finite fit, an IoU below ``min_iou``, or below both ``iou_threshold`` and
+        ``iou_drop`` under the track's usual IoU (:meth:`usual_iou`), or an energy over
+        ``energy_jump`` × the running median.
+
+        Examples
+        --------
+        >>> from silpose.engine import BodyModel, Camera
+        >>> from silpose.engine.fit import FitResult
+        >>> cam = Camera.look_at((0, 1, 5), (0, 1, 0), width=64, height=48)
+        >>> tr = Tracker(BodyModel.default(), cam, SilhouetteExtractor())
+        >>> fit = lambda iou: FitResult(tr.model.rest_pose(), 1.0, {}, 3, True, "xtol", iou=iou)
+        >>> tr.failed(fit(0.7)), tr.failed(fit(0.3))    # no track yet: only min_iou
+        (False, True)
+        >>> tr.ious.extend([0.92, 0.9, 0.91, 0.9, 0.93])   # a clean silhouette: 0.7 is a failure
+        >>> tr.failed(fit(0.7))
+        True
+        >>> tr.lose(); tr.ious.extend([0.7, 0.72, 0.68, 0.7, 0.69])   # real footage: 0.7 is usual
+        >>> tr.failed(fit(0.65)), tr.failed(fit(0.5))
+        (False, True)
+        """
+        cfg = self.config
+        if not (np.isfinite(res.energy) and np.isfinite(res.iou)) or res.iou < cfg.min_iou:
+            return True
+        usual = self.usual_iou()
+        floor = cfg.min_iou if usual is None else min(cfg.iou_threshold, usual - cfg.iou_drop)
+        if res.iou < floor:
             return True
         if len(self.energies) >= 3:
-            return res.energy > self.config.energy_jump * max(statistics.median(self.energies), 1e-9)
+            return res.energy > cfg.energy_jump * max(statistics.median(self.energies), 1e-9)
         return False
 
     def weak(self, res: FitResult) -> bool:
-        """Failed, or an IoU below ``retry_iou``: worth a search."""
-        return self.failed(res) or res.iou < self.config.retry_iou
+        """Failed, or an IoU below ``retry_iou`` and ``retry_drop`` under the usual IoU: worth a search."""
+        usual = self.usual_iou()
+        bar = self.config.retry_iou if usual is None else min(self.config.retry_iou,
+                                                              usual - self.config.retry_drop)
+        return self.failed(res) or res.iou < bar
 
     def _options(self, iterations: int | None = None, reference=None) -> dict:
         cfg = self.config

@@ -162,3 +162,27 @@ def test_terms_evaluated_together_equal_each_alone(scene):
         np.testing.assert_allclose(together[name].gradient, alone.gradient, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(together[name].hessian, alone.hessian, rtol=1e-12, atol=1e-9)
     assert lk.evaluate(view, obs, {"attraction": (1.0, {"power": 1})})["attraction"].energy > 0
+
+
+def test_pixel_scale_divides_the_distance_residuals(scene):
+    """D/s and |r|/s: the energies fall by s^p (attraction) and s² (explanation), the area is
+    unchanged; and a view at twice the resolution with s = 2 weighs about what the first does."""
+    model, cam, obs, x = scene
+    cols = np.flatnonzero(model.estimated)
+    view = lk.view_model(model, x, cam, cols)
+    scaled = lk.Observation(cam, obs.silhouette, pixel_scale=2.0)
+    for name, power in (("attraction", 2), ("explanation", 2), ("area", 0)):
+        one, two = (lk.TERMS[name](view, o, lk.SIGMA[name]) for o in (obs, scaled))
+        assert two.energy == pytest.approx(one.energy / 2 ** power, rel=1e-12)
+        np.testing.assert_allclose(two.gradient, one.gradient / 2 ** power, rtol=1e-12, atol=1e-15)
+    paper = [lk.attraction(view, o, 1.0, power=1).energy for o in (obs, scaled)]
+    assert paper[1] == pytest.approx(paper[0] / 2, rel=1e-12)
+    big = Camera(2 * cam.fx, 2 * cam.fy, 2 * cam.cx + 0.5, 2 * cam.cy + 0.5, 2 * cam.width, 2 * cam.height,
+                 cam.R, cam.t, cam.near)
+    truth_big = lk.Observation(big, np.kron(obs.silhouette, np.ones((2, 2), bool)), pixel_scale=2.0)
+    for name in ("attraction", "explanation"):
+        small = lk.TERMS[name](view, obs, lk.SIGMA[name]).energy
+        large = lk.TERMS[name](lk.view_model(model, x, big, cols), truth_big, lk.SIGMA[name]).energy
+        assert large == pytest.approx(small, rel=0.15), name
+    with pytest.raises(ValueError, match="pixel_scale"):
+        lk.Observation(cam, obs.silhouette, pixel_scale=0.0)

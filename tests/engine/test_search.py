@@ -63,8 +63,9 @@ def test_search_finds_no_worse_than_the_fit_and_counts_its_hypotheses(model, cam
 
 def test_half_resolution_view_sees_the_same_body(model, camera):
     x = model.pose(l_shoulder_x=0.9, r_knee=0.6)
-    half = half_resolution(Observation(camera, render_silhouette(model, x, camera)))
+    half = half_resolution(Observation(camera, render_silhouette(model, x, camera), pixel_scale=1.5))
     assert half.silhouette.shape == (camera.height // 2, camera.width // 2)
+    assert half.pixel_scale == 0.75                      # the distance terms weigh as at full size
     assert iou(half.silhouette, render_silhouette(model, x, half.camera)) > 0.9   # the camera scaled alike
 
 

@@ -94,7 +94,13 @@ def test_constant_velocity_prediction_is_clipped_to_the_limits():
 
 def test_failure_detection():
     tr = Tracker(MODEL, DemoSource(frames=1).camera, SilhouetteExtractor(), config=TrackerConfig())
+    assert tr.failed(fit(0.3)) and not tr.failed(fit(0.7))          # no track yet: only min_iou
+    tr.ious.extend([0.92, 0.9, 0.91, 0.9, 0.93])                    # a clean track: 0.7 has failed
     assert tr.failed(fit(0.7)) and not tr.failed(fit(0.8))
+    assert tr.weak(fit(0.85)) and not tr.weak(fit(0.89))            # a little under the usual: searched
+    tr.lose()
+    tr.ious.extend([0.7, 0.72, 0.68, 0.7, 0.69])                    # real footage: 0.7 is usual
+    assert not tr.failed(fit(0.65)) and tr.failed(fit(0.5)) and not tr.weak(fit(0.69))
     assert tr.failed(fit(float("nan"))) and tr.failed(fit(0.9, float("nan")))
     tr.energies.extend([1.0, 1.2, 0.9])
     assert tr.failed(fit(0.9, energy=4.5)) and not tr.failed(fit(0.9, energy=3.0))
