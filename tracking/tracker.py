@@ -35,7 +35,6 @@ a run log.
 
 from __future__ import annotations
 
-import itertools
 import math
 import statistics
 import time
@@ -53,6 +52,7 @@ from silpose.engine.likelihood import Observation
 from silpose.engine.metrics import iou
 from silpose.engine.silhouette import SilhouetteExtractor, Subject, clean, smooth_silhouette
 
+from .start import standing_poses
 from .subject import SubjectConfig, SubjectState, SubjectTracker
 
 __all__ = ["Step", "Tracker", "TrackerConfig"]
@@ -78,7 +78,7 @@ class TrackerConfig:
     energy_jump: float = 4.0                #: a fit above this × the running median energy has failed
     energy_window: int = 15                 #: good frames in the running medians
     search_hypotheses: int = 32             #: hypotheses per round of a weak frame's search
-    search_rounds: int = 2                  #: its rounds
+    search_rounds: int = 1                  #: its rounds (a second doubled the cost for no IoU on real footage)
     reinit_after: int = 3                   #: failures in a row before a fresh start
     start_headings_deg: tuple = tuple(range(-150, 181, 30))
     start_arms_deg: tuple = (90.0, 160.0)   #: arms raised sideways (besides down) in the start's candidates
@@ -185,7 +185,6 @@ class Tracker:
         self._size_samples: list = []
         self._seen_views: list = []
         self._rest = model.rest_pose()
-        self._height = float(np.ptp(model.mesh(self._rest).vertices[:, 1]))
         sigma = np.full(len(model.param_names), config.reference_sigma_deg * D)
         sigma[:3] = config.reference_sigma_m
         sigma[3:6] = config.reference_sigma_root_deg * D
@@ -313,7 +312,6 @@ class Tracker:
         keep = ~model.joint_mask
         self.good = deque([(i, np.where(keep, rest, x)) for i, x in self.good], maxlen=self.good.maxlen)
         self.model, self._rest = model, rest.copy()
-        self._height = float(np.ptp(model.mesh(rest).vertices[:, 1]))
 
     def _extract(self, images: list, priors: list, masks=None) -> tuple[list, list, list]:
         """Each view's raw silhouette, subject and identity state: the chosen person's pixels
@@ -462,40 +460,10 @@ class Tracker:
         if self.init is not None:
             init, self.init = self.init, None
             return self._fit(target, init, fits, reference=init)
-        candidates = self.start_candidates(target[0].silhouette)   # the first view's, seen (step)
+        cfg = self.config
+        candidates = standing_poses(self.model, self.camera, target[0].silhouette, self._rest,  # first view
+                                    headings_deg=cfg.start_headings_deg, arms_deg=cfg.start_arms_deg)
         quick = sorted(self._fits(target, candidates, fits, self.config.start_iterations),
                        key=_iou_key, reverse=True)
         chosen = [q.params for q in quick[: self.config.start_refine]]
         return max(self._fits(target, chosen, fits, reference=np.stack(chosen)), key=_iou_key)
-
-    def start_candidates(self, mask: np.ndarray) -> list[np.ndarray]:
-        """Upright poses stood on the floor below the silhouette, at several headings and strides.
-
-        The box's bottom-centre pixel is back-projected onto the floor y = 0
-        (the feet); when its ray does not reach the floor, the depth comes from
-        the box height against the model's height. Each heading of
-        ``start_headings_deg`` is tried standing, and in mid-stride with either
-        leg forward (arms swinging opposite), each with the arms down and raised
-        sideways to each of ``start_arms_deg``, its lowest point on the floor.
-        """
-        ys, xs = np.nonzero(mask)
-        u, v = 0.5 * (xs.min() + xs.max()), float(ys.max())
-        cam = self.camera
-        ray = cam.R.T @ np.array([(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, 1.0])
-        depth = cam.fy * self._height / max(ys.max() - ys.min() + 1, 1)   # camera-frame z of the feet
-        s = -cam.center[1] / ray[1] if ray[1] < 0 else depth
-        feet = cam.center + s * ray
-        base = self.model.pose(self._rest, root_tx=feet[0], root_tz=feet[2])
-        strides = [{}]
-        for lead, trail in (("l", "r"), ("r", "l")):
-            strides.append({f"{lead}_hip_x": 20 * D, f"{trail}_hip_x": -15 * D, f"{trail}_knee": 20 * D,
-                            f"{lead}_shoulder_x": -15 * D, f"{trail}_shoulder_x": 15 * D})
-        arms = [{}] + [{"l_shoulder_z": a * D, "r_shoulder_z": a * D} for a in self.config.start_arms_deg]
-        lo, hi = self.model.limits
-        out = []
-        for h in self.config.start_headings_deg:
-            for legs, lift in itertools.product(strides, arms):
-                x = np.clip(self.model.pose(base, root_ry=h * D, **{**legs, **lift}), lo, hi)
-                x[self.model.index["root_ty"]] -= self.model.mesh(x).vertices[:, 1].min()  # feet down
-                out.append(x)
-        return out

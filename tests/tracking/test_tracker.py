@@ -106,21 +106,6 @@ def test_failure_detection():
     assert tr.failed(fit(0.9, energy=4.5)) and not tr.failed(fit(0.9, energy=3.0))
 
 
-def test_automatic_start_stands_the_body_where_the_silhouette_meets_the_floor():
-    demo = DemoSource(frames=1)
-    tr = Tracker(MODEL, demo.camera, SilhouetteExtractor(demo.background))
-    mask = render_silhouette(demo.model, demo.truth(0), demo.camera)
-    cands = tr.start_candidates(mask)
-    assert len(cands) == len(tr.config.start_headings_deg) * 3 * (1 + len(tr.config.start_arms_deg))
-    true_root = demo.truth(0)[:3]
-    for x in cands:
-        MODEL.check(x)
-        assert np.hypot(*(x[[0, 2]] - true_root[[0, 2]])) < 0.15
-        assert MODEL.mesh(x).vertices[:, 1].min() == pytest.approx(0.0, abs=0.02)  # on the floor
-    headings = sorted({round(np.degrees(x[MODEL.index["root_ry"]])) for x in cands})
-    assert headings == sorted(round(h) for h in tr.config.start_headings_deg)
-
-
 def test_pose_errors_vanish_at_the_truth_only():
     demo = DemoSource(frames=1)
     zero = pose_errors(demo.model, demo.truth(0), demo.camera, demo.truth(0), demo.truth_joints(0))
