@@ -15,7 +15,8 @@ processing. :class:`Tracker` supplies both around
 4. *detect failure*, an IoU of model and silhouette well below what this
    track usually reaches (the running median of its good frames: how well a
    body explains a silhouette depends on the footage, its shadows, clothes and
-   resolution) or an energy far above the running median, and *recover* by searching beyond the fit's basin: hypotheses
+   resolution) or an energy far above the running median, and *recover* by
+   searching beyond the fit's basin: hypotheses
    sampled along its inflated covariance plus kinematic flips of the limbs,
    refined in batches (:func:`~silpose.engine.search.search_frame`,
    Sminchisescu & Triggs 2001, 2003); the better of the two wins
