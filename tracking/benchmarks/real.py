@@ -148,23 +148,6 @@ def save_overlays(log_path: Path, folder: Path, indices, *, width: int = 480,
     return out
 
 
-def real_run_options() -> dict:
-    """The settings of the real-footage run.
-
-    A coarser mesh for a person about 90 px tall; fit budgets and thresholds for real
-    silhouettes, noisier than the demo's (with the default ``retry_iou`` of 0.88 nearly
-    every frame would be searched again); a looser pull towards the prediction (60° per
-    joint, 0.15 m), as a pedestrian at 10 fps moves further between frames than the
-    demo's walker at 25 fps.
-    """
-    from silpose.engine import BodyModel
-    from silpose.tracking.tracker import TrackerConfig
-
-    return {"config": TrackerConfig(max_iterations=15, retry_iou=0.7, iou_threshold=0.55,
-                                    reference_sigma_deg=60.0, reference_sigma_m=0.15),
-            "model": BodyModel.default(rings=8, segments=12)}
-
-
 @suite("real", opt_in=True)
 def bench_real(quick: bool) -> list[Row]:
     from silpose.tracking.run import track
@@ -179,7 +162,7 @@ def bench_real(quick: bool) -> list[Row]:
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "real.mcap"
             summary = track(str(path), out, start=start, frames=frames, roi=roi, progress=False,
-                            images=False, **real_run_options())
+                            images=False)   # the CLI's defaults: what a user with a --roi gets
             result = judge(path, out, roi=roi, start=start, frames=frames)
         ious, on, merged = result["ious"], result["on_person"], result["merged"]
         alone = [v for v, m in zip(ious, merged) if not m]
