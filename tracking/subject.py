@@ -47,9 +47,7 @@ class SubjectConfig:
     min_area: int = 100              #: px; smaller blobs are nobody
     min_overlap: float = 0.2         #: of the prediction a blob must cover ...
     max_offset: float = 0.5          #: ... or its centre within this × its height of the predicted one
-    max_colour: float = 0.55         #: Bhattacharyya distance above which a blob is someone else, ...
-    colour_ratio: float = 2.0        #: ... as is a lone blob this × further than the subject's usual distance
-    colour_margin: float = 0.25      #: ... and further than this (distances under it are the same person)
+    max_colour: float = 0.55         #: Bhattacharyya distance above which a blob is someone else
     learn_ratio: float = 1.2         #: colours and size are learned from blobs up to this × the typical area
     reacquire_colour: float = 0.4    #: stricter, to take a blob back after a loss
     merge_ratio: float = 1.35        #: a blob this × one person's area at its height holds others too ...
@@ -105,7 +103,6 @@ class SubjectTracker:
         self._motion = np.zeros(2)
         self._lost_frames = 0             # frames since the loss
         self._sizes = deque(maxlen=10)    # (height, area) of the last frames alone
-        self._distances = deque(maxlen=10)  # colour distances of the last blobs kept alone
 
     def choose(self, foreground: np.ndarray, image: np.ndarray, prior: np.ndarray | None = None,
                roi=None) -> tuple[np.ndarray, SubjectState]:
@@ -160,10 +157,8 @@ class SubjectTracker:
         else:
             blob = self._with_fragments(blob, labels, stats, k, near, image)
         colour = self.appearance.distance(image, blob)
-        if colour > (cfg.max_colour if merged else self._colour_limit(cfg.max_colour)):
+        if colour > cfg.max_colour:
             return self._lose(len(ids), empty, colour)
-        if not merged:
-            self._distances.append(colour)
         self.state = "merged" if merged else "tracking"
         # the colours and sizes learn only from frames where the subject is surely alone, the
         # colours only from the pixels the prediction covers (not another person's touching it)
@@ -208,7 +203,7 @@ class SubjectTracker:
                 continue
             blob = labels == k
             scored.append((self.appearance.distance(image, blob), k, blob))
-        if not scored or min(scored, key=lambda s: s[0])[0] > self._colour_limit(cfg.reacquire_colour):
+        if not scored or min(scored, key=lambda s: s[0])[0] > cfg.reacquire_colour:
             return empty, SubjectState("lost", len(ids), None, None, None)
         colour, k, blob = min(scored, key=lambda s: s[0])
         self._motion = np.zeros(2)
@@ -271,16 +266,6 @@ class SubjectTracker:
         if update:
             self.appearance.update(image, blob if colours is None or not colours.any() else colours)
             self._sizes.append(self._last[2:])
-
-    def _colour_limit(self, limit: float) -> float:
-        """``limit``, or ``colour_ratio`` × the subject's usual colour distance when that is lower:
-        a person walking behind another is replaced, blob for blob, by someone whose colours
-        are twice as far from the subject's as the subject's own usually are (vtest: 0.38–0.45
-        against 0.12–0.23), though under ``max_colour``. Never under ``colour_margin``."""
-        if len(self._distances) < 5:
-            return limit
-        usual = self.config.colour_ratio * float(np.median(self._distances))
-        return min(limit, max(self.config.colour_margin, usual))
 
     def _height(self) -> float:
         """The subject's typical height in pixels (median of its last frames alone)."""

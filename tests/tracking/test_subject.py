@@ -81,35 +81,3 @@ def test_appearance_distance_orders_colours():
     assert model.distance(img, parts[1]) < model.distance(img, parts[2]) == 1.0
     h = colour_histogram(img, parts[2])
     assert np.isclose(bhattacharyya(h, h), 0.0) and np.isclose(h.sum(), 1.0)
-
-
-def _striped(x0, red_rows, other_rows=0):
-    """A 12 × 60 px person: green, red on top, and optionally a bluish bottom of someone else's."""
-    img = np.zeros((80, 80, 3), np.uint8)
-    img[10:70, x0:x0 + 12] = (0, 180, 0)
-    img[10:10 + red_rows, x0:x0 + 12] = (0, 0, 200)
-    if other_rows:
-        img[70 - other_rows:70, x0:x0 + 12] = (200, 120, 0)
-    return img
-
-
-def test_a_blob_far_less_like_the_subject_than_usual_is_someone_else():
-    """Walking behind another, the subject's blob becomes theirs: colours at 0.30, under the absolute
-    0.55 but far from the subject's own 0.02-0.05. Lost (not followed), then reacquired."""
-    def follow(config):
-        tracker = SubjectTracker(config)
-        first = _striped(20, 30)
-        tracker.choose(first.any(axis=2), first, roi=(15, 5, 25, 70))
-        for k, rows in enumerate([26, 34, 28, 32, 27, 33, 30]):      # the subject, its colours varying
-            img = _striped(21 + k, rows)
-            assert tracker.choose(img.any(axis=2), img)[1].state == "tracking"
-        other = _striped(28, 30, other_rows=10)             # a sixth of other colours: not a merge
-        return tracker, other, tracker.choose(other.any(axis=2), other)[1]
-
-    tracker, other, state = follow(SubjectConfig(min_area=50))
-    assert state.state == "lost" and 0.25 < state.colour < 0.55
-    back = _striped(29, 30)
-    mask, state = tracker.choose(back.any(axis=2), back)
-    assert state.state == "reacquired" and mask[10:70, 29:41].all()
-    # the absolute limit alone keeps the stand-in: what this test checks is the relative one
-    assert follow(SubjectConfig(min_area=50, colour_ratio=100.0))[2].state == "tracking"
