@@ -121,7 +121,8 @@ def sequence_summary(est_joints, truth_joints, *, est_2d=None, truth_2d=None, an
     Parameters
     ----------
     est_joints, truth_joints : (F, J, 3)
-        Estimated and true 3D joints (metres), e.g. the :data:`EVAL_JOINTS`.
+        Estimated and true 3D joints (metres), e.g. the :data:`EVAL_JOINTS`; a frame
+        with no pose (the person lost) has non-finite estimates.
     est_2d, truth_2d : (F, J, 2), optional
         Their image positions (pixels).
     angle_deg, ious : (F,), optional
@@ -133,10 +134,12 @@ def sequence_summary(est_joints, truth_joints, *, est_2d=None, truth_2d=None, an
     -------
     dict
         ``mpjpe_mm``, ``pa_mpjpe_mm``, ``joint_2d_px``, ``joint_angle_deg``,
-        ``iou`` (means; None where not given), ``failures`` (runs of failed
-        frames), ``recover_frames`` (mean length of the runs that ended, None
-        if none did), ``unrecovered`` (1 if the sequence ends failed) and
-        ``drift`` (mean MPJPE of the last third over the first third).
+        ``iou`` (means over the frames with a pose; None where not given or
+        none has one), ``no_pose`` (frames without one: they count as failed),
+        ``failures`` (runs of failed frames), ``recover_frames`` (mean length of
+        the runs that ended, None if none did), ``unrecovered`` (1 if the
+        sequence ends failed) and ``drift`` (mean MPJPE of the last third over
+        the first third, over their frames with a pose).
 
     Examples
     --------
@@ -146,18 +149,28 @@ def sequence_summary(est_joints, truth_joints, *, est_2d=None, truth_2d=None, an
     >>> s = sequence_summary(est, truth)
     >>> s["failures"], s["recover_frames"], round(s["mpjpe_mm"], 1)
     (1, 2.0, 66.7)
+    >>> est[5] = np.inf                                       # the last frame has no pose
+    >>> s = sequence_summary(est, truth)
+    >>> s["no_pose"], s["unrecovered"], round(s["mpjpe_mm"], 1)
+    (1, 1, 80.0)
     """
-    err = mpjpe(est_joints, truth_joints)
+    est_joints, truth_joints = np.asarray(est_joints, float), np.asarray(truth_joints, float)
+    posed = np.isfinite(est_joints).all(axis=(1, 2))
+    err = np.where(posed, mpjpe(np.where(posed[:, None, None], est_joints, 0.0), truth_joints), np.inf)
     failed = np.concatenate([[False], err > fail_mm, [False]])
     starts, ends = np.flatnonzero(~failed[:-1] & failed[1:]), np.flatnonzero(failed[:-1] & ~failed[1:])
     ended = ends < len(err)
     third = max(1, len(err) // 3)
-    first = err[:third].mean()
-    mean = lambda a: None if a is None else float(np.mean(a))  # noqa: E731
-    e2d = None if est_2d is None else np.linalg.norm(np.asarray(est_2d) - np.asarray(truth_2d), axis=-1).mean()
-    return {"mpjpe_mm": float(err.mean()), "pa_mpjpe_mm": float(pa_mpjpe(est_joints, truth_joints).mean()),
+
+    def mean(per_frame, frames=posed):   # over the frames given (None: not given, or no frame)
+        return None if per_frame is None or not frames.any() else float(np.asarray(per_frame, float)[frames].mean())
+
+    e2d = None if est_2d is None else np.linalg.norm(np.asarray(est_2d) - np.asarray(truth_2d), axis=-1).mean(-1)
+    first, last = mean(err[:third], posed[:third]), mean(err[-third:], posed[-third:])
+    pa = pa_mpjpe(est_joints[posed], truth_joints[posed]) if posed.any() else None
+    return {"mpjpe_mm": mean(err), "pa_mpjpe_mm": None if pa is None else float(pa.mean()),
             "joint_2d_px": mean(e2d), "joint_angle_deg": mean(angle_deg), "iou": mean(ious),
-            "failures": int(len(starts)),
+            "no_pose": int((~posed).sum()), "failures": int(len(starts)),
             "recover_frames": float((ends - starts)[ended].mean()) if ended.any() else None,
             "unrecovered": int((~ended).sum()),
-            "drift": float(err[-third:].mean() / first) if first > 0 else None}
+            "drift": float(last / first) if first and last is not None else None}

@@ -59,3 +59,16 @@ def test_summary_failures_recovery_and_drift():
     err = mpjpe(est, truth)
     assert s["drift"] == pytest.approx(err[-3:].mean() / err[:3].mean())
     assert s["iou"] == 1.0 and s["joint_2d_px"] is None
+
+
+def test_frames_without_a_pose_are_counted_not_averaged():
+    rng = np.random.default_rng(5)
+    truth = rng.normal(size=(6, 15, 3))
+    est = truth + 0.01 * rng.normal(size=truth.shape)
+    whole = sequence_summary(est[[0, 1, 3, 4, 5]], truth[[0, 1, 3, 4, 5]])
+    est[2] = np.inf                                             # lost: no pose logged
+    s = sequence_summary(est, truth, est_2d=est[..., :2], truth_2d=truth[..., :2], ious=np.ones(6))
+    assert s["no_pose"] == 1 and s["failures"] == 1 and s["unrecovered"] == 0
+    for key in ("mpjpe_mm", "pa_mpjpe_mm"):
+        assert s[key] == pytest.approx(whole[key])              # the other frames' means
+    assert np.isfinite(s["joint_2d_px"]) and s["iou"] == 1.0
