@@ -86,8 +86,8 @@ def bench_mocap(quick: bool) -> list[Row]:
 
 def table(results: list[Row]) -> str:
     """The rows as the markdown table of docs/BENCHMARKS.md."""
-    keys = ("mpjpe_mm", "pa_mpjpe_mm", "joint_2d_px", "joint_angle_deg", "iou", "failures", "unrecovered",
-            "drift", "fps")
+    keys = ("mpjpe_mm", "pa_mpjpe_mm", "joint_2d_px", "joint_angle_deg", "iou", "no_pose", "failures",
+            "unrecovered", "drift", "fps")
     lines = ["| clip | views, frames | " + " | ".join(keys) + " |", "|---|---|" + "---|" * len(keys)]
     for r in results:
         lines.append(f"| {r.task} | {r.size.split(' 640')[0]} | "
