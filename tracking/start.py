@@ -8,7 +8,6 @@ keeps the best: :func:`standing_poses` makes them.
 from __future__ import annotations
 
 import itertools
-import math
 
 import numpy as np
 
@@ -16,11 +15,9 @@ from silpose.engine import BodyModel, Camera
 
 __all__ = ["standing_poses"]
 
-D = math.pi / 180
 
-
-def standing_poses(model: BodyModel, camera: Camera, mask: np.ndarray, rest=None, *,
-                   headings_deg=tuple(range(-150, 181, 30)), arms_deg=(90.0, 160.0)) -> list[np.ndarray]:
+def standing_poses(model: BodyModel, camera: Camera, mask: np.ndarray, rest=None, *, headings_deg,
+                   arms_deg) -> list[np.ndarray]:
     """Upright poses stood on the floor below the silhouette, at several headings and strides.
 
     The box's bottom-centre pixel is back-projected onto the floor y = 0
@@ -51,14 +48,15 @@ def standing_poses(model: BodyModel, camera: Camera, mask: np.ndarray, rest=None
     base = model.pose(rest, root_tx=feet[0], root_tz=feet[2])
     strides = [{}]
     for lead, trail in (("l", "r"), ("r", "l")):
-        strides.append({f"{lead}_hip_x": 20 * D, f"{trail}_hip_x": -15 * D, f"{trail}_knee": 20 * D,
-                        f"{lead}_shoulder_x": -15 * D, f"{trail}_shoulder_x": 15 * D})
-    arms = [{}] + [{"l_shoulder_z": a * D, "r_shoulder_z": a * D} for a in arms_deg]
+        stride = {f"{lead}_hip_x": 20, f"{trail}_hip_x": -15, f"{trail}_knee": 20,
+                  f"{lead}_shoulder_x": -15, f"{trail}_shoulder_x": 15}                    # degrees
+        strides.append({k: np.radians(v) for k, v in stride.items()})
+    arms = [{}] + [{"l_shoulder_z": np.radians(a), "r_shoulder_z": np.radians(a)} for a in arms_deg]
     lo, hi = model.limits
     out = []
     for h in headings_deg:
         for legs, lift in itertools.product(strides, arms):
-            x = np.clip(model.pose(base, root_ry=h * D, **{**legs, **lift}), lo, hi)
+            x = np.clip(model.pose(base, root_ry=np.radians(h), **{**legs, **lift}), lo, hi)
             x[model.index["root_ty"]] -= model.mesh(x).vertices[:, 1].min()  # feet down
             out.append(x)
     return out

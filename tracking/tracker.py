@@ -228,21 +228,13 @@ class Tracker:
         target = [Observation(self.cameras[v], masks[v], pixel_scale=self._pixel_scale(masks[v])) for v in seen]
         lap("smooth")
         fits: list[FitResult] = []
-        if tracking:
-            mode = "track"
-            first = self._fit(target, prediction, fits, reference=prediction)
-            best, restarts = first, 0
-            if self.weak(first):                        # look beyond the first fit's basin
-                found = self._search(target, first.params, fits, index, reference=prediction)
-                best, restarts = max(first, found, key=_iou_key), found.hypotheses - 1
-            recovered = best is not first
-        else:
-            mode = "start"
-            best = self.start(target, fits)
-            restarts, recovered = 0, False
-            if self.weak(best):                         # a poor start: search around it once
-                found = self._search(target, best.params, fits, index)
-                best, restarts = max(best, found, key=_iou_key), found.hypotheses - 1
+        mode = "track" if tracking else "start"
+        first = self._fit(target, prediction, fits, reference=prediction) if tracking else self.start(target, fits)
+        best, restarts = first, 0
+        if self.weak(first):                            # look beyond the first fit's (or start's) basin
+            found = self._search(target, first.params, fits, index, reference=prediction)
+            best, restarts = max(first, found, key=_iou_key), found.hypotheses - 1
+        recovered = tracking and best is not first      # a start that searched is still a start
         self._fitted = True
         status = self._judge(index, best, recovered=recovered)
         model = self.model
