@@ -45,7 +45,7 @@ def vjp_rows(a):
     """The rows ``(nodes, b, r)`` whose gradient sum is Σ_i a_iᵀ J_i: the nodes where a (N, 2) is not zero."""
     a = np.asarray(a, dtype=np.float64)
     nodes = np.flatnonzero((a[:, 0] != 0) | (a[:, 1] != 0))
-    return nodes, a[nodes], np.ones(nodes.size)
+    return nodes, np.take(a, nodes, axis=0), np.ones(nodes.size)
 
 
 class NodeJacobian:
@@ -115,7 +115,7 @@ def normal_equations(requests) -> list[list[tuple[np.ndarray, np.ndarray]]]:
 
     The rows of every set of every Jacobian that shares one batch (the members
     of :func:`~silpose.engine.projection.project_models`) go through one kernel
-    launch: sorted by (set, part) into the blocks of :func:`~silpose.kernels.wrench_blocks`,
+    launch: in (set, part) order (sorted only if they are not) as the blocks of :func:`~silpose.kernels.wrench_blocks`,
     their nodes shifted to the batch's rows. Each member's sums are the same
     numbers as its own launch would give (every block is summed in order).
     """
@@ -132,24 +132,24 @@ def normal_equations(requests) -> list[list[tuple[np.ndarray, np.ndarray]]]:
             out[q] = []
     for group in shared.values():
         points, camera, _ = group[0][1].batch
-        blocks, rows = [], []
-        for q, jac, sets in group:
-            G = jac.twist.shape[0]
-            for n, b, r in sets:
-                blocks.append(len(rows) * G + jac.part[n])
-                rows.append((n + jac.batch[2], b, r))
-        block = np.concatenate(blocks)
-        order = np.argsort(block, kind="stable")
-        nodes, b, r = (np.concatenate([s[k] for s in rows])[order] for k in range(3))
         G = group[0][1].twist.shape[0]
-        start = np.searchsorted(block[order], np.arange(len(rows) * G + 1))
+        rows = []
+        for _, jac, sets in group:
+            for n, b, r in sets:
+                rows.append((n + jac.batch[2], b, r, len(rows) * G + jac.part[n]))
+        nodes, b, r, block = (np.concatenate(column) for column in zip(*rows))
+        if np.any(block[1:] < block[:-1]):   # rows in node order come in block order (a part's nodes are contiguous)
+            order = np.argsort(block, kind="stable")
+            nodes, b, r, block = nodes[order], b[order], r[order], block[order]
+        start = np.searchsorted(block, np.arange(len(rows) * G + 1))
         w, Q = wrench_blocks(points, camera, nodes, b, r, start)
+        twist = np.stack([jac.twist for _, jac, sets in group for _ in sets])    # (S, G, 6, K), per set
+        S, K = len(twist), twist.shape[3]
+        T = twist.reshape(S, G * 6, K)
+        g = (w.reshape(S, 1, G * 6) @ T)[:, 0]
+        H = T.transpose(0, 2, 1) @ (Q.reshape(S, G, 6, 6) @ twist).reshape(S, G * 6, K)
         i = 0
-        for q, jac, sets in group:
-            K = jac.n_columns
-            T = jac.twist.reshape(G * 6, K)
-            out[q] = [(w[j * G:(j + 1) * G].ravel() @ T,
-                       T.T @ np.matmul(Q[j * G:(j + 1) * G], jac.twist).reshape(G * 6, K))
-                      for j in range(i, i + len(sets))]
+        for q, _, sets in group:
+            out[q] = list(zip(g[i:i + len(sets)], H[i:i + len(sets)]))
             i += len(sets)
     return out

@@ -176,7 +176,7 @@ class ModelView:
     raster: Raster
     visibility: Visibility
     triangles: np.ndarray
-    samples: "_Samples | None" = None   # the batch's sampler (one launch per field for all members)
+    samples: "_Samples"                 # the batch's sampler (one launch per field for all its members)
     member: int = 0
     n_columns: int = field(init=False)
 
@@ -188,27 +188,36 @@ class ModelView:
         return self.projection.jacobian
 
     def sample(self, field: Field, hessian: bool = False):
-        """``field.sample`` at the nodes in front of the camera (those of every member at once)."""
-        if self.samples is None:
-            xy, front = self.projection.xy, self.projection.in_front
-            return field.sample(xy if front.all() else xy[front], hessian=hessian)
+        """``field`` at the nodes in front of the camera where it is not zero (sampled for the whole batch
+        at once): ``(nodes, value, grad, hess)``, ``hess`` None unless asked."""
         return self.samples(field, hessian)[self.member]
 
 
 class _Samples:
-    """Fields sampled at the in-front nodes of a batch of views: one launch per field, split per member."""
+    """Fields sampled at the in-front nodes of a batch of views: one launch per field, split per member.
 
-    def __init__(self, projections):
-        self.projections, self._done = projections, {}
+    The nodes where a field is zero (inside the silhouette, for D) add nothing to
+    a term and are dropped, for all members at once.
+    """
+
+    def __init__(self, xy, front):
+        self.xy, self.front, self._done = xy, front, {}    # (B, N, 2) node image points, (B, N) in front
 
     def __call__(self, field: Field, hessian: bool):
         key = (id(field), hessian)
         if key not in self._done:
-            points = [p.xy if p.in_front.all() else p.xy[p.in_front] for p in self.projections]
-            value, grad, hess = field.sample(np.concatenate(points), hessian=hessian)
-            cut = np.cumsum([len(p) for p in points])[:-1]
-            self._done[key] = (field, list(zip(np.split(value, cut), np.split(grad, cut),
-                                               np.split(hess, cut) if hessian else [None] * len(points))))
+            front, (b, n) = self.front.ravel(), self.front.shape
+            at = np.arange(b * n) if front.all() else np.flatnonzero(front)     # b N + node, ascending
+            # np.take: on rows of (M, 2) arrays 4-5x faster than indexing with an array
+            value, grad, hess = field.sample(np.take(self.xy.reshape(-1, 2), at, axis=0), hessian=hessian)
+            keep = np.flatnonzero(value)
+            at = at[keep]
+            cut = np.searchsorted(at, n * np.arange(1, b))
+            nodes = np.split(at, cut)
+            value, grad = np.split(value[keep], cut), np.split(np.take(grad, keep, axis=0), cut)
+            hess = np.split(np.take(hess, keep, axis=0), cut) if hessian else [None] * b
+            self._done[key] = (field, [(i - b * n, v, g, h) for b, (i, v, g, h)
+                                       in enumerate(zip(nodes, value, grad, hess))])
         return self._done[key][1]
 
 
@@ -224,7 +233,7 @@ def view_models(model: BodyModel, params, camera: Camera, columns=None, kinemati
     depth = np.stack([p.depth for p in projections])
     rasters = rasterize_nodes(model, xy, depth, camera)
     visible = visible_area(rasters, xy, depth, model.triangles, incident=model.incidence, near=camera.near)
-    samples = _Samples(projections) if len(projections) > 1 else None
+    samples = _Samples(xy, np.stack([p.in_front for p in projections]))
     return [ModelView(p, r, v, model.triangles, samples, b)
             for b, (p, r, v) in enumerate(zip(projections, rasters, visible))]
 
@@ -353,15 +362,11 @@ def _sampled(view: ModelView, field: Field, hessian: bool = False):
     Returns (nodes, value, grad, hess, w0) (hess None unless asked) with w0 = 1/N, N all the model's nodes
     (a constant, so that σ does not depend on the mesh resolution); None when no
     node is in front. Nodes where the field vanishes (inside the silhouette, for
-    D) add nothing to a term or its derivatives and are dropped here.
+    D) add nothing to a term or its derivatives and are dropped.
     """
-    front = view.projection.in_front
-    nodes = np.flatnonzero(front)
-    if nodes.size == 0:
+    if not view.projection.in_front.any():
         return None
-    value, grad, hess = view.sample(field, hessian)
-    keep = np.flatnonzero(value)
-    return (nodes[keep], value[keep], grad[keep], hess[keep] if hessian else None, 1.0 / front.size)
+    return (*view.sample(field, hessian), 1.0 / view.projection.in_front.size)
 
 
 def _squared(view: ModelView, field: Field, sigma: float) -> Term:

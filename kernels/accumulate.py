@@ -214,7 +214,7 @@ def gauss_newton(J, r, w=None):
 
 @lean
 @ti.kernel
-def _wrench_blocks(points: F64[2], C: F64[3], node: I32[1], brw: F64[2], start: I32[1], out: F64[2],
+def _wrench_blocks(points: F64[2], C: F64[3], node: I32[1], b: F64[2], r: F64[1], start: I32[1], out: F64[2],
                    serial: ti.template()):
     """Block g sums rows start[g] .. start[g+1]-1 serially, in order: out[g] = [Σ r s | Σ s sᵀ (6 × 6)]."""
     ti.loop_config(serialize=serial)
@@ -223,13 +223,13 @@ def _wrench_blocks(points: F64[2], C: F64[3], node: I32[1], brw: F64[2], start: 
         Q = ti.Matrix.zero(ti.f64, 6, 6)
         for m in range(start[g], start[g + 1]):
             n = node[m]
-            c = ti.Vector([C[n, 0, j] * brw[m, 0] + C[n, 1, j] * brw[m, 1] for j in ti.static(range(3))])
+            c = ti.Vector([C[n, 0, j] * b[m, 0] + C[n, 1, j] * b[m, 1] for j in ti.static(range(3))])
             p = ti.Vector([points[n, 0], points[n, 1], points[n, 2]])
             s = ti.Vector([0.0] * 6, dt=ti.f64)
             pc = p.cross(c)
             for j in ti.static(range(3)):
                 s[j], s[3 + j] = pc[j], c[j]
-            acc += brw[m, 2] * s
+            acc += r[m] * s
             Q += s.outer_product(s)
         for j in ti.static(range(6)):
             out[g, j] = acc[j]
@@ -275,9 +275,8 @@ def wrench_blocks(points, C, nodes, b, r, block_start):
     C = real_array(C, "C", (len(X), 2, 3), finite=False)
     node = np.ascontiguousarray(nodes, dtype=np.int32)
     m = node.shape[0]
-    brw = np.empty((m, 3))
-    brw[:, :2] = real_array(b, "b", (m, 2), finite=False)
-    brw[:, 2] = real_array(r, "r", (m,), finite=False)
+    b = real_array(b, "b", (m, 2), finite=False)
+    r = real_array(r, "r", (m,), finite=False)
     start = np.ascontiguousarray(block_start, dtype=np.int32)
     if start.ndim != 1 or start.size < 1 or start[0] != 0 or start[-1] != m or np.any(np.diff(start) < 0):
         raise ValueError(f"block_start must rise from 0 to the {m} rows")
@@ -286,5 +285,5 @@ def wrench_blocks(points, C, nodes, b, r, block_start):
     out = np.zeros((start.size - 1, 42))
     if m:
         runtime.ensure()
-        _wrench_blocks(X, C, node, brw, start, out, serial(m))
+        _wrench_blocks(X, C, node, b, r, start, out, serial(m))
     return out[:, :6], out[:, 6:].reshape(-1, 6, 6)

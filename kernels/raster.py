@@ -384,7 +384,9 @@ def rasterize(xy, depth, triangles, shape, *, near: float = 1e-3, cull: int = 0)
 def _boxes(xy, depth, near, height, width) -> np.ndarray:
     """(B, 4) (y0, y1, x0, x1): the box around each member's vertices, clipped to the image,
     or the whole image where near-plane clipping may have made new vertices; (0, 0, 0, 0) if empty."""
-    lo, hi = np.floor(xy.min(1)), np.ceil(xy.max(1)) + 1
+    x, y = xy[..., 0], xy[..., 1]       # one coordinate at a time: numpy reduces (B, N, 2) over N ~15x slower
+    lo = np.floor(np.stack([x.min(1), y.min(1)], 1))
+    hi = np.ceil(np.stack([x.max(1), y.max(1)], 1)) + 1
     clipped = depth.min(1) < near
     lo[clipped], hi[clipped] = 0, (width, height)
     x0, y0 = np.clip(lo[:, 0], 0, width), np.clip(lo[:, 1], 0, height)

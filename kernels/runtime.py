@@ -13,13 +13,22 @@ matrix products) to one thread, process-wide. silpose's products are small
 spinning against Taichi's on the same cores made one such product take
 0.5–49 ms instead of 0.21 ms single-threaded (2 cores, loaded).
 ``blas_threads=None`` leaves BLAS alone.
+
+It also keeps freed memory for reuse (glibc's allocator, process-wide): an
+evaluation of 64 hypotheses allocates and frees temporaries of up to 94 MB at once,
+which glibc by default hands back to the system and faults in again page by
+page: such a batch took 156–206 ms so against 119–133 ms with the memory kept
+(medians of 15 batches, two runs each, 2 cores).
+``keep_heap=False`` leaves the allocator alone.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import io
 import os
+import sys
 
 os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")  # keep our CLI's stdout clean
 
@@ -46,8 +55,25 @@ _state: dict = {}
 SERIAL_SHORT_LOOPS = True
 
 
+#: glibc's ``mallopt`` parameters and what :func:`init` sets them to: memory of up to
+#: 1 GiB comes from the heap and freed memory stays there (the defaults: 128 KiB, rising,
+#: and anything past 128 KiB free at the heap's top is given back).
+_HEAP = {-1: 1 << 30, -3: 1 << 30}    # M_TRIM_THRESHOLD, M_MMAP_THRESHOLD
+
+
+def _keep_heap() -> bool:
+    """Set :data:`_HEAP` where the C library is glibc; True if it was."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+    except (OSError, AttributeError):
+        return False
+    return all(mallopt(key, value) == 1 for key, value in _HEAP.items())
+
+
 def init(arch: str | None = None, threads: int | None = None, *, debug: bool = False,
-         blas_threads: int | None = 1) -> str:
+         blas_threads: int | None = 1, keep_heap: bool = True) -> str:
     """Initialise Taichi once and return the name of the architecture in use.
 
     Calling it again with the same settings is a no-op; asking for a different
@@ -73,6 +99,7 @@ def init(arch: str | None = None, threads: int | None = None, *, debug: bool = F
         ti.init(**kwargs)
     if blas_threads is not None:
         threadpoolctl.threadpool_limits(blas_threads, user_api="blas")
+    _state.update(heap_kept=keep_heap and _keep_heap())
     _state.update(requested=name, arch=str(ti.lang.impl.current_cfg().arch).split(".")[-1],
                   threads=threads or os.cpu_count())
     global SERIAL_SHORT_LOOPS
