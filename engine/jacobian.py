@@ -115,8 +115,8 @@ def normal_equations(requests) -> list[list[tuple[np.ndarray, np.ndarray]]]:
 
     The rows of every set of every Jacobian that shares one batch (the members
     of :func:`~silpose.engine.projection.project_models`) go through one kernel
-    launch: in (set, part) order (sorted only if they are not) as the blocks of :func:`~silpose.kernels.wrench_blocks`,
-    their nodes shifted to the batch's rows. Each member's sums are the same
+    launch: in (set, part) order as the blocks of :func:`~silpose.kernels.wrench_blocks`
+    (a set is sorted by part only if it is not), their nodes shifted to the batch's rows. Each member's sums are the same
     numbers as its own launch would give (every block is summed in order).
     """
     out = [None] * len(requests)
@@ -136,11 +136,12 @@ def normal_equations(requests) -> list[list[tuple[np.ndarray, np.ndarray]]]:
         rows = []
         for _, jac, sets in group:
             for n, b, r in sets:
-                rows.append((n + jac.batch[2], b, r, len(rows) * G + jac.part[n]))
+                part = jac.part[n]
+                if np.any(part[1:] < part[:-1]):   # rows in node order are in part order (parts are contiguous)
+                    order = np.argsort(part, kind="stable")
+                    n, b, r, part = n[order], np.take(b, order, axis=0), r[order], part[order]
+                rows.append((n + jac.batch[2], b, r, len(rows) * G + part))
         nodes, b, r, block = (np.concatenate(column) for column in zip(*rows))
-        if np.any(block[1:] < block[:-1]):   # rows in node order come in block order (a part's nodes are contiguous)
-            order = np.argsort(block, kind="stable")
-            nodes, b, r, block = nodes[order], b[order], r[order], block[order]
         start = np.searchsorted(block, np.arange(len(rows) * G + 1))
         w, Q = wrench_blocks(points, camera, nodes, b, r, start)
         twist = np.stack([jac.twist for _, jac, sets in group for _ in sets])    # (S, G, 6, K), per set

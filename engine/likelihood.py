@@ -53,7 +53,7 @@ from functools import cached_property, wraps
 import cv2
 import numpy as np
 
-from silpose.kernels import (Raster, Visibility, accumulate, distance_transform, nearest_points, sample_field,
+from silpose.kernels import (Raster, Visibility, accumulate, distance_transform, nearest_points_batch, sample_field,
                              visible_area)
 
 from .body import BodyModel
@@ -176,7 +176,7 @@ class ModelView:
     raster: Raster
     visibility: Visibility
     triangles: np.ndarray
-    samples: "_Samples"                 # the batch's sampler (one launch per field for all its members)
+    batch: "_Batch"                     # what is computed for all members of the batch at once
     member: int = 0
     n_columns: int = field(init=False)
 
@@ -190,21 +190,28 @@ class ModelView:
     def sample(self, field: Field, hessian: bool = False):
         """``field`` at the nodes in front of the camera where it is not zero (sampled for the whole batch
         at once): ``(nodes, value, grad, hess)``, ``hess`` None unless asked."""
-        return self.samples(field, hessian)[self.member]
+        return self.batch.sample(field, hessian)[self.member]
+
+    def nearest(self, pixels, max_pixels: int):
+        """The image ``pixels`` (M, 2) the model does not cover, at most about ``max_pixels`` of them
+        (every ``stride``-th), and the node in front of the camera nearest each (for the whole batch
+        at once): ``(nodes, missed, stride)``."""
+        return self.batch.nearest(pixels, max_pixels)[self.member]
 
 
-class _Samples:
-    """Fields sampled at the in-front nodes of a batch of views: one launch per field, split per member.
+class _Batch:
+    """What the terms need of every member of a batch of views, computed for all of them at
+    the first member's request: fields sampled at the in-front nodes (one launch per field), the
+    nodes nearest the pixels the model misses (one launch)."""
 
-    The nodes where a field is zero (inside the silhouette, for D) add nothing to
-    a term and are dropped, for all members at once.
-    """
+    def __init__(self, xy, front, rasters):
+        self.xy, self.front, self.rasters = xy, front, rasters   # (B, N, 2) image points, (B, N) in front
+        self._done = {}
 
-    def __init__(self, xy, front):
-        self.xy, self.front, self._done = xy, front, {}    # (B, N, 2) node image points, (B, N) in front
-
-    def __call__(self, field: Field, hessian: bool):
-        key = (id(field), hessian)
+    def sample(self, field: Field, hessian: bool):
+        """Per member ``(nodes, value, grad, hess)``: the in-front nodes where ``field`` is not zero (for D,
+        those outside the silhouette; the others add nothing to a term), and the samples there."""
+        key = ("sample", id(field), hessian)
         if key not in self._done:
             front, (b, n) = self.front.ravel(), self.front.shape
             at = np.arange(b * n) if front.all() else np.flatnonzero(front)     # b N + node, ascending
@@ -216,8 +223,29 @@ class _Samples:
             nodes = np.split(at, cut)
             value, grad = np.split(value[keep], cut), np.split(np.take(grad, keep, axis=0), cut)
             hess = np.split(np.take(hess, keep, axis=0), cut) if hessian else [None] * b
-            self._done[key] = (field, [(i - b * n, v, g, h) for b, (i, v, g, h)
+            self._done[key] = (field, [(i - m * n, v, g, h) for m, (i, v, g, h)
                                        in enumerate(zip(nodes, value, grad, hess))])
+        return self._done[key][1]
+
+    def nearest(self, pixels, max_pixels: int):
+        """Per member ``(nodes, missed, stride)`` of :meth:`ModelView.nearest` (``nodes`` None where no
+        pixel is missed or no node is in front)."""
+        key = ("nearest", id(pixels), max_pixels)
+        if key not in self._done:
+            out, asked = [], []
+            for m, raster in enumerate(self.rasters):
+                missed = pixels[~raster.covers(pixels[:, 0], pixels[:, 1])]
+                nodes = np.flatnonzero(self.front[m])
+                stride = max(1, int(np.ceil(len(missed) / max_pixels)))
+                out.append((nodes, missed[::stride], stride))
+                if missed.size and nodes.size:
+                    asked.append(m)
+            answers = nearest_points_batch([np.take(self.xy[m], out[m][0], axis=0) for m in asked],
+                                           [out[m][1] for m in asked]) if asked else []
+            for m, (index, _) in zip(asked, answers):
+                out[m] = (out[m][0][index], out[m][1], out[m][2])
+            answered = set(asked)
+            self._done[key] = (pixels, [o if m in answered else (None, *o[1:]) for m, o in enumerate(out)])
         return self._done[key][1]
 
 
@@ -233,8 +261,8 @@ def view_models(model: BodyModel, params, camera: Camera, columns=None, kinemati
     depth = np.stack([p.depth for p in projections])
     rasters = rasterize_nodes(model, xy, depth, camera)
     visible = visible_area(rasters, xy, depth, model.triangles, incident=model.incidence, near=camera.near)
-    samples = _Samples(xy, np.stack([p.in_front for p in projections]))
-    return [ModelView(p, r, v, model.triangles, samples, b)
+    batch = _Batch(xy, np.stack([p.in_front for p in projections]), rasters)
+    return [ModelView(p, r, v, model.triangles, batch, b)
             for b, (p, r, v) in enumerate(zip(projections, rasters, visible))]
 
 
@@ -427,20 +455,14 @@ def explanation(view: ModelView, obs: Observation, sigma: float, *, max_pixels: 
     s is the observation's ``pixel_scale``.
 
     n(b) is the model node in front of the camera nearest to b (exact, sub-pixel:
-    :func:`~silpose.kernels.nearest_points` over the nodes' image points; among
+    :func:`~silpose.kernels.nearest_points_batch` over the nodes' image points; among
     equidistant nodes the lowest-numbered). The gradient moves the model's visible
     boundary towards the unexplained silhouette; Gauss–Newton H = Σ J_nᵀ J_n.
     At most ``max_pixels`` pixels are used (a regular subsample, reweighted).
     """
-    k = view.n_columns
-    px = obs.pixels
-    missed = px[~view.raster.covers(px[:, 0], px[:, 1])]
-    nodes = np.flatnonzero(view.projection.in_front)
-    if missed.size == 0 or nodes.size == 0:
-        return Term.zero(k)
-    stride = max(1, int(np.ceil(len(missed) / max_pixels)))
-    missed = missed[::stride]
-    node = nodes[nearest_points(view.projection.xy[nodes], missed)[0]]
+    node, missed, stride = view.nearest(obs.pixels, max_pixels)
+    if node is None:
+        return Term.zero(view.n_columns)
     r = view.projection.xy[node] - missed                         # (M, 2) residual vectors
     g, H = yield np.repeat(node, 2), np.tile(np.eye(2), (node.size, 1)), r.ravel()  # rows x, y per pixel
     w = _scale(sigma * obs.pixel_scale) * stride / obs.area

@@ -2,7 +2,7 @@
 
 from . import runtime
 from .fmm import March, border, collapse, distance_transform, inward_distance, march
-from .nearest import nearest_points
+from .nearest import nearest_points, nearest_points_batch
 from .accumulate import accumulate, gauss_newton, wrench_blocks
 from .raster import Raster, RasterBatch, rasterize, signed_area, triangle_pixel_area
 from .visible import Incidence, Visibility, incidence, visible_area, visible_nodes
@@ -11,4 +11,4 @@ from .sample import sample_field
 __all__ = ["runtime", "March", "border", "collapse", "distance_transform", "inward_distance", "march",
            "Raster", "RasterBatch", "rasterize", "signed_area", "triangle_pixel_area",
            "Incidence", "Visibility", "incidence", "visible_area", "visible_nodes", "accumulate", "gauss_newton",
-           "wrench_blocks", "sample_field", "nearest_points"]
+           "wrench_blocks", "sample_field", "nearest_points", "nearest_points_batch"]

@@ -3,7 +3,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from silpose.kernels.nearest import nearest_points
+from silpose.kernels.nearest import nearest_points, nearest_points_batch
 
 
 def _brute(points, queries):
@@ -57,3 +57,20 @@ def test_a_far_flung_point_widens_the_cells_instead_of_the_grid():
     ref_index, ref_distance = _brute(points, queries)
     np.testing.assert_array_equal(index, ref_index)
     np.testing.assert_allclose(distance, ref_distance, rtol=1e-12)
+
+
+def test_a_batch_answers_each_set_as_alone():
+    rng = np.random.default_rng(3)
+    spreads = [1.0, 40.0, 300.0, 5.0]
+    points = [rng.normal(size=(n, 2)) * sp + 100 * b for b, (n, sp) in enumerate(zip([50, 1, 400, 30], spreads))]
+    queries = [rng.normal(size=(m, 2)) * sp * 1.5 + 100 * b for b, (m, sp) in enumerate(zip([70, 9, 0, 200], spreads))]
+    batch = nearest_points_batch(points, queries)
+    assert len(batch) == 4
+    for (index, distance), p, q in zip(batch, points, queries):
+        alone = nearest_points(p, q)
+        np.testing.assert_array_equal(index, alone[0])
+        np.testing.assert_array_equal(distance, alone[1])
+        ref_index, _ = _brute(p, q)
+        np.testing.assert_array_equal(index, ref_index)     # its own points' rows, not the batch's
+    with pytest.raises(ValueError, match="2 point sets but 1 query"):
+        nearest_points_batch(points[:2], queries[:1])
