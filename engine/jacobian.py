@@ -116,8 +116,9 @@ def normal_equations(requests) -> list[list[tuple[np.ndarray, np.ndarray]]]:
     The rows of every set of every Jacobian that shares one batch (the members
     of :func:`~silpose.engine.projection.project_models`) go through one kernel
     launch: in (set, part) order as the blocks of :func:`~silpose.kernels.wrench_blocks`
-    (a set is sorted by part only if it is not), their nodes shifted to the batch's rows. Each member's sums are the same
-    numbers as its own launch would give (every block is summed in order).
+    (a set is sorted by part only if it is not), their nodes shifted to the batch's rows.
+    Each member's sums are the same numbers as its own launch would give (every
+    block is summed in order).
     """
     out = [None] * len(requests)
     shared: dict = {}                   # id of the batch's points → the requests on it
