@@ -9,7 +9,8 @@ foreground with three cues, and a small state machine says what it did:
   them or have its centre near theirs;
 - *what*: a colour histogram of the subject (:class:`~silpose.engine.appearance.Appearance`),
   updated only from frames where the subject was alone — a candidate whose
-  colours are far from it is somebody else;
+  colours are far from it is somebody else, and, once anyone else has been in
+  view, so is one twice as far from it as the subject usually is;
 - *how much*: a blob far larger than the prediction, or with many pixels off
   it or of colours the subject lacks, holds more than one person (a crossing,
   a group): only its pixels near the prediction and of the subject's colours
@@ -47,7 +48,10 @@ class SubjectConfig:
     min_area: int = 100              #: px; smaller blobs are nobody
     min_overlap: float = 0.2         #: of the prediction a blob must cover ...
     max_offset: float = 0.5          #: ... or its centre within this × its height of the predicted one
-    max_colour: float = 0.55         #: Bhattacharyya distance above which a blob is someone else
+    max_colour: float = 0.55         #: Bhattacharyya distance above which a blob is someone else, ...
+    colour_ratio: float = 2.0        #: ... as is a lone blob this × further than the subject's usual distance
+    colour_margin: float = 0.25      #: ... and further than this, once others were seen:
+    others_area: float = 0.3         #: blobs of this × the subject's area besides its own
     learn_ratio: float = 1.2         #: colours and size are learned from blobs up to this × the typical area
     reacquire_colour: float = 0.4    #: stricter, to take a blob back after a loss
     merge_ratio: float = 1.35        #: a blob this × one person's area at its height holds others too ...
@@ -103,6 +107,8 @@ class SubjectTracker:
         self._motion = np.zeros(2)
         self._lost_frames = 0             # frames since the loss
         self._sizes = deque(maxlen=10)    # (height, area) of the last frames alone
+        self._distances = deque(maxlen=10)  # colour distances of the last blobs kept alone
+        self._others = False              # whether anyone else was ever in view (someone to switch to)
 
     def choose(self, foreground: np.ndarray, image: np.ndarray, prior: np.ndarray | None = None,
                roi=None) -> tuple[np.ndarray, SubjectState]:
@@ -120,6 +126,7 @@ class SubjectTracker:
         if self.state == "new" or self._last is None:
             return self._first(labels, stats, ids, image, roi, empty)
         expected = self._expected(prior)
+        self._others |= sum(int(stats[k, cv2.CC_STAT_AREA] >= cfg.others_area * self._area()) for k in ids) > 1
         if self.state == "lost":
             return self._reacquire(labels, stats, centroids, ids, image, empty)
         best, best_key = None, None
@@ -157,8 +164,10 @@ class SubjectTracker:
         else:
             blob = self._with_fragments(blob, labels, stats, k, near, image)
         colour = self.appearance.distance(image, blob)
-        if colour > cfg.max_colour:
+        if colour > (cfg.max_colour if merged else self._colour_limit(cfg.max_colour)):
             return self._lose(len(ids), empty, colour)
+        if not merged:
+            self._distances.append(colour)
         self.state = "merged" if merged else "tracking"
         # the colours and sizes learn only from frames where the subject is surely alone, the
         # colours only from the pixels the prediction covers (not another person's touching it)
@@ -203,7 +212,7 @@ class SubjectTracker:
                 continue
             blob = labels == k
             scored.append((self.appearance.distance(image, blob), k, blob))
-        if not scored or min(scored, key=lambda s: s[0])[0] > cfg.reacquire_colour:
+        if not scored or min(scored, key=lambda s: s[0])[0] > self._colour_limit(cfg.reacquire_colour):
             return empty, SubjectState("lost", len(ids), None, None, None)
         colour, k, blob = min(scored, key=lambda s: s[0])
         self._motion = np.zeros(2)
@@ -266,6 +275,18 @@ class SubjectTracker:
         if update:
             self.appearance.update(image, blob if colours is None or not colours.any() else colours)
             self._sizes.append(self._last[2:])
+
+    def _colour_limit(self, limit: float) -> float:
+        """``limit``, or ``colour_ratio`` × the subject's usual colour distance when that is lower and
+        someone else has been in view: a person walking behind another is replaced, blob for blob, by
+        someone whose colours are twice as far from the subject's as the subject's own usually are
+        (vtest: 0.38–0.45 against 0.12–0.23), though under ``max_colour``. Never under
+        ``colour_margin``. Alone in view, the subject has nobody to be mistaken for, and its
+        colours may drift far as it turns (a rendered body's kick: parts of other colours)."""
+        if not self._others or len(self._distances) < 5:
+            return limit
+        usual = self.config.colour_ratio * float(np.median(self._distances))
+        return min(limit, max(self.config.colour_margin, usual))
 
     def _height(self) -> float:
         """The subject's typical height in pixels (median of its last frames alone)."""
