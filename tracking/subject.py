@@ -19,9 +19,9 @@ foreground with three cues, and a small state machine says what it did:
 States, logged by the tracker with every frame:
 
 ``tracking``  one blob, the subject alone;
-``merged``    the subject's blob is joined with another's: the pixels the
-              prediction and the colours explain are kept, the appearance is
-              not updated;
+``merged``    the subject's blob is joined with another's, or partly hidden by
+              someone in front: the pixels the prediction and the colours
+              explain are kept, the appearance is not updated;
 ``lost``      no blob passes the gates: nothing is fitted (never another
               person silently);
 ``reacquired`` after ``lost``, a blob with the subject's colours and size, within
@@ -52,6 +52,8 @@ class SubjectConfig:
     colour_ratio: float = 2.0        #: ... as is a lone blob this × further than the subject's usual distance
     colour_margin: float = 0.25      #: ... and further than this, once others were seen:
     others_area: float = 0.3         #: blobs of this × the subject's area besides its own
+    part_area: float = 0.3           #: such a blob's pixels of the subject's colours near it, if this × its
+                                     #: area, are the subject partly hidden (kept, as in a merge)
     learn_ratio: float = 1.2         #: colours and size are learned from blobs up to this × the typical area
     reacquire_colour: float = 0.4    #: stricter, to take a blob back after a loss
     merge_ratio: float = 1.35        #: a blob this × one person's area at its height holds others too ...
@@ -163,11 +165,18 @@ class SubjectTracker:
             blob = blob & near & mine
         else:
             blob = self._with_fragments(blob, labels, stats, k, near, image)
-        colour = self.appearance.distance(image, blob)
-        if colour > (cfg.max_colour if merged else self._colour_limit(cfg.max_colour)):
+        colour, limit, behind = self.appearance.distance(image, blob), self._colour_limit(cfg.max_colour), False
+        if not merged and colour > limit:
+            # unlike the subject as a whole: someone in front of it, or in its place. Its own pixels
+            # (near the prediction, of its colours), where enough remain, are kept as in a merge
+            part = blob & near & mine
+            if part.sum() >= cfg.part_area * alone:
+                blob, colour, behind = part, self.appearance.distance(image, part), True
+        if colour > (cfg.max_colour if merged else limit):
             return self._lose(len(ids), empty, colour)
-        if not merged:
+        if not (merged or behind):
             self._distances.append(colour)
+        merged |= behind
         self.state = "merged" if merged else "tracking"
         # the colours and sizes learn only from frames where the subject is surely alone, the
         # colours only from the pixels the prediction covers (not another person's touching it)

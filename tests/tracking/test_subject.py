@@ -83,12 +83,14 @@ def test_appearance_distance_orders_colours():
     assert np.isclose(bhattacharyya(h, h), 0.0) and np.isclose(h.sum(), 1.0)
 
 
-def _striped(x0, red_rows, other_rows=0, bystander=False):
-    """A 12 × 60 px person: green, red on top, and optionally a bluish bottom of someone else's;
-    with ``bystander``, a grey person far to the right."""
+def _striped(x0, red_rows, other_rows=0, bystander=False, green=False):
+    """A 12 × 60 px person: green, red on top, and optionally a bluish bottom of someone else's in
+    front; with ``green``, all green (someone else, with only the subject's lower colour); with
+    ``bystander``, a grey person far to the right."""
     img = np.zeros((80, 100, 3), np.uint8)
     img[10:70, x0:x0 + 12] = (0, 180, 0)
-    img[10:10 + red_rows, x0:x0 + 12] = (0, 0, 200)
+    if not green:
+        img[10:10 + red_rows, x0:x0 + 12] = (0, 0, 200)
     if other_rows:
         img[70 - other_rows:70, x0:x0 + 12] = (200, 120, 0)
     if bystander:
@@ -96,32 +98,41 @@ def _striped(x0, red_rows, other_rows=0, bystander=False):
     return img
 
 
-def _follow(config, bystander):
-    """The subject's colours vary over 7 frames, then its blob is a stand-in: a sixth of other colours
-    (colour distance 0.30: under the absolute 0.55, far from the subject's own 0.02-0.05)."""
+def _follow(config, bystander, **then):
+    """The subject's colours vary over 7 frames, then the blob in its place is ``_striped(28, 30, **then)``."""
     tracker = SubjectTracker(config)
     first = _striped(20, 30, bystander=bystander)
     tracker.choose(first.any(axis=2), first, roi=(15, 5, 25, 70))
     for k, rows in enumerate([26, 34, 28, 32, 27, 33, 30]):
         img = _striped(21 + k, rows, bystander=bystander)
         assert tracker.choose(img.any(axis=2), img)[1].state == "tracking"
-    other = _striped(28, 30, other_rows=10, bystander=bystander)
-    return tracker, tracker.choose(other.any(axis=2), other)[1]
+    other = _striped(28, 30, bystander=bystander, **then)
+    return tracker, *tracker.choose(other.any(axis=2), other)
 
 
 def test_with_others_in_view_a_blob_far_less_like_the_subject_than_usual_is_someone_else():
-    """vtest: walking behind a man in black, the chosen person's blob becomes his. Lost, not followed;
-    then reacquired."""
-    tracker, state = _follow(SubjectConfig(min_area=50), bystander=True)
+    """vtest: walking behind a man in black, the chosen person's blob becomes his. Here the stand-in
+    has only the subject's lower colour (colour distance 0.54: under the absolute 0.55, far from the
+    subject's own 0.02-0.05). Lost, not followed; then reacquired."""
+    tracker, _, state = _follow(SubjectConfig(min_area=50), bystander=True, green=True)
     assert state.state == "lost" and 0.25 < state.colour < 0.55
     back = _striped(29, 30, bystander=True)
     mask, state = tracker.choose(back.any(axis=2), back)
     assert state.state == "reacquired" and mask[10:70, 29:41].all() and not mask[:, 80:].any()
     # the absolute limit alone keeps the stand-in: what this checks is the relative one
-    assert _follow(SubjectConfig(min_area=50, colour_ratio=100.0), bystander=True)[1].state == "tracking"
+    assert _follow(SubjectConfig(min_area=50, colour_ratio=100.0), bystander=True, green=True)[2].state == "tracking"
+
+
+def test_someone_in_front_of_the_subject_leaves_its_own_pixels():
+    """vtest: a man in black walks in front of the chosen person. The blob is a sixth someone else's
+    colours (distance 0.30, over the relative limit): the subject's own pixels are kept, as in a merge."""
+    _, mask, state = _follow(SubjectConfig(min_area=50), bystander=True, other_rows=10)
+    assert state.state == "merged" and state.colour < 0.1
+    assert mask[10:60, 28:40].all() and not mask[60:70].any()       # not the bluish bottom in front
 
 
 def test_alone_in_view_the_subject_is_kept_when_its_colours_drift():
     """Nobody else was ever in view: the same change of colours is the subject turning, not a switch
     (a lone mocap subject's kick showed parts of other colours and was lost under the relative limit)."""
-    assert _follow(SubjectConfig(min_area=50), bystander=False)[1].state == "tracking"
+    assert _follow(SubjectConfig(min_area=50), bystander=False, other_rows=10)[2].state == "tracking"
+    assert _follow(SubjectConfig(min_area=50), bystander=False, green=True)[2].state == "tracking"
