@@ -102,9 +102,15 @@ class Field:
     values: np.ndarray
     origin: tuple[int, int] = (0, 0)   # (x0, y0) of the box
 
-    def sample(self, points, *, hessian: bool = True):
-        """Value, gradient and Hessian at image points (:func:`~silpose.kernels.sample_field`)."""
-        return sample_field(self.values, np.asarray(points, dtype=np.float64) - self.origin, hessian=hessian)
+    def sample(self, points, *, hessian: bool = True, scratch: bool = False):
+        """Value, gradient and Hessian at image points (:func:`~silpose.kernels.sample_field`);
+        with ``scratch``, ``points`` (a float64 array) may be overwritten."""
+        points = np.asarray(points, dtype=np.float64)
+        if scratch:
+            points -= self.origin
+        else:
+            points = points - self.origin
+        return sample_field(self.values, points, hessian=hessian)
 
 
 class Observation:
@@ -216,7 +222,8 @@ class _Batch:
             front, (b, n) = self.front.ravel(), self.front.shape
             at = np.arange(b * n) if front.all() else np.flatnonzero(front)     # b N + node, ascending
             # np.take: on rows of (M, 2) arrays 4-5x faster than indexing with an array
-            value, grad, hess = field.sample(np.take(self.xy.reshape(-1, 2), at, axis=0), hessian=hessian)
+            value, grad, hess = field.sample(np.take(self.xy.reshape(-1, 2), at, axis=0), hessian=hessian,
+                                             scratch=True)
             keep = np.flatnonzero(value)
             at = at[keep]
             cut = np.searchsorted(at, n * np.arange(1, b))

@@ -74,7 +74,7 @@ def non_penetrations(model: BodyModel, params, kinematics, columns, sigma=SIGMA_
     rotation = np.stack([kin.rotation for kin in kinematics])[:, owner]
     centre = np.einsum("bsij,sj->bsi", rotation, local) + np.stack([kin.origin for kin in kinematics])[:, owner]
     diff = centre[:, a] - centre[:, b]
-    dist = np.linalg.norm(diff, axis=2)
+    dist = np.sqrt(np.einsum("bpi,bpi->bp", diff, diff))     # numpy's norm over a last axis of 3 is slow
     depths = radii[a] + radii[b] - dist
     w = 1.0 / (2 * sigma * sigma)
     out = []
