@@ -21,6 +21,7 @@ from mcap_protobuf.decoder import DecoderFactory
 from silpose.tracking import log_summary, read_log
 from silpose.tracking.cli import main
 from silpose.tracking.log import QUEUED_FRAMES, Ellipsoid, FrameRecord, Joint, LogReader, RunLog, ViewRecord
+from silpose.tracking.log.reader import LogWarning
 
 PARAM_NAMES = ["root_tx", "root_ty", "root_tz", "knee_l"]
 
@@ -302,7 +303,8 @@ def test_flush_and_close_wait_for_every_queued_frame(tmp_path, rng, monkeypatch)
     threading.Timer(0.1, gate.set).start()
     log.flush()
     assert log.frames_flushed == 3
-    assert [f.index for f in read_log(path)] == [0, 1, 2]  # in the file, which is still open
+    with pytest.warns(LogWarning, match="truncated"):     # no footer yet
+        assert [f.index for f in read_log(path)] == [0, 1, 2]  # in the file, which is still open
     gate.clear()
     for i in (3, 4):
         log.write_frame(make_record(i, rng))
@@ -445,9 +447,11 @@ def test_sigkill_leaves_every_flushed_frame_readable(tmp_path, capsys):
     with pytest.raises(Exception):  # the plain reader needs the footer
         with open(path, "rb") as fh:
             make_reader(fh).get_summary()
-    s = log_summary(path)
+    with pytest.warns(LogWarning, match="truncated"):
+        s = log_summary(path)
     assert s["truncated"] and s["frames"] == 6  # the 7th frame was never flushed
-    assert [f.index for f in read_log(path)] == list(range(6))
+    with pytest.warns(LogWarning, match="truncated"):
+        assert [f.index for f in read_log(path)] == list(range(6))
     assert s["config"]["mode"] == "kill"
     assert main(["log", "info", str(path)]) == 0
     out = capsys.readouterr().out
