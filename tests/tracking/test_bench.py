@@ -40,3 +40,9 @@ def test_unknown_suite(capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("silpose: error:") and "no-such-suite" in err
     assert len(err.splitlines()) == 1
+
+
+def test_a_batch_of_nearest_queries_answers_as_each_alone(report):
+    row = next(r for r in report["results"] if r["task"] == "nearest node per pixel, a batch"
+               and r["impl"] == "silpose.nearest_points_batch")
+    assert row["accuracy"]["same_as_alone"] is True and row["ratio_to"]

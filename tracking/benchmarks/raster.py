@@ -165,3 +165,32 @@ def nearest_rows(quick: bool) -> list[Row]:
         "scipy cKDTree (build + query)": kd_tree,
     }, repeats=3 if quick else 15, accuracy={"silpose.nearest_points": accuracy},
         notes={"silpose.nearest_points": "grid of 4 px cells, exact; what the explanation term runs"})
+
+
+@suite("kernels")
+def nearest_batch_rows(quick: bool) -> list[Row]:
+    """The explanation term of a batch of hypotheses: every member's pixels against its own nodes,
+    in one launch, beside one launch per member."""
+    from silpose.kernels import nearest_points, nearest_points_batch, rasterize
+
+    xy, z, tri = body_mesh()
+    rng = np.random.default_rng(14)
+    members = 8 if quick else 64
+    points, queries = [], []
+    for _ in range(members):           # the body moved a little, and the pixels it misses then
+        moved = xy + rng.normal(0, 3, 2) + rng.normal(0, 0.5, xy.shape)
+        covered = rasterize(moved, z, tri, SHAPE).mask
+        grown = cv2.dilate(covered.astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
+        qy, qx = np.nonzero(grown & ~covered)
+        points.append(moved)
+        queries.append(np.stack([qx, qy], 1).astype(np.float64))
+    batch = nearest_points_batch(points, queries)
+    alone = [nearest_points(p, q) for p, q in zip(points, queries)]
+    same = all(np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]) for a, b in zip(batch, alone))
+    return compare("kernels", "nearest node per pixel, a batch", f"{members} members, {len(xy)} nodes each", {
+        "silpose.nearest_points_batch": lambda: nearest_points_batch(points, queries),
+        "silpose.nearest_points, one launch per member": lambda: [nearest_points(p, q)
+                                                                  for p, q in zip(points, queries)],
+    }, repeats=3 if quick else 9, accuracy={"silpose.nearest_points_batch": {"same_as_alone": same}},
+        notes={"silpose.nearest_points_batch": "one launch, each member on its own grid; what a batch's "
+               "explanation term runs"})
