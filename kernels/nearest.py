@@ -2,9 +2,9 @@
 
 The explanation term pulls every silhouette pixel the model misses to its
 nearest projected model node. :func:`nearest_points` answers those queries
-exactly, in one kernel launch (:func:`nearest_points_batch`: for several sets
-of points and queries, a batch's members, in one): the points are bucketed into square cells (a
-counting sort), and one Taichi thread per query visits the cells in rings
+exactly, in one kernel launch (:func:`nearest_points_batch`: several sets of
+points and queries, a batch's members, in one): the points are bucketed into
+square cells (a counting sort), and one Taichi thread per query visits the cells in rings
 of growing Chebyshev distance around its own, stopping once no farther ring
 can hold a nearer point. Queries near the points, as the explanation's are,
 finish after a ring or two.
