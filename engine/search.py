@@ -42,7 +42,7 @@ MAX_SHIFT = 0.15
 
 def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int = 64, rounds: int = 6,
                  scale: float = SCALE, flips: bool = True, screen_iterations: int = 3, keep: int | None = None,
-                 refine_iterations: int = 10, seed=0, **options) -> FitResult:
+                 refine_iterations: int = 10, patience: int = 1, seed=0, **options) -> FitResult:
     """Fit from ``init``, then search around the optimum with ``hypotheses`` starts per round.
 
     Parameters
@@ -63,7 +63,7 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
         drawn around a second seed: in the first round the start itself (H
         there), later the best other minimum of the last round. A round that
         finds nothing better than the best so far doubles the spread of the
-        next; two such rounds in a row end the search.
+        next; ``patience`` such rounds in a row end the search.
     scale : float
         Inflation of the sampling standard deviations (steps capped at
         :data:`MAX_TURN` radians per angle and :data:`MAX_SHIFT` m for the root).
@@ -71,6 +71,10 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
         Include the kinematic flips (about the first camera's rays).
     screen_iterations, keep, refine_iterations : int
         The two stages of each round's refinement (see ``hypotheses``).
+    patience : int
+        Rounds in a row that find nothing better before the search ends. A
+        second such round (patience 2) found nothing on the basin study's 20°
+        trials and cost a sixth of the time (3.67 s a frame against 3.06).
     seed
         Seed of the samples (the search is deterministic for a given seed).
     **options
@@ -97,8 +101,9 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
     (5, True)
     """
     t_start = time.perf_counter()
-    if hypotheses < 1 or rounds < 0:
-        raise ValueError(f"hypotheses must be >= 1 and rounds >= 0, got {hypotheses} and {rounds}")
+    if hypotheses < 1 or rounds < 0 or patience < 1:
+        raise ValueError(f"hypotheses and patience must be >= 1 and rounds >= 0, got {hypotheses}, {patience} "
+                         f"and {rounds}")
     cams, sils = _views(camera, silhouette)
     observations = [_observation(c, s) for c, s in zip(cams, sils)]
     rng = np.random.default_rng(seed)
@@ -126,7 +131,7 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
             best, spread, stale = results[0], scale, 0
         else:               # nothing better: look farther, twice, before giving up
             spread, stale = 2 * spread, stale + 1
-            if stale == 2:
+            if stale == patience:
                 break
         other = next((r for r in results if r.energy > best.energy * (1 + 1e-6)), None)
     energies = np.unique([r.energy for r in found if np.isfinite(r.energy)])

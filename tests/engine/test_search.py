@@ -74,3 +74,17 @@ def test_chains_split_the_estimated_parameters(model):
     flat = np.concatenate(chains)
     assert len(flat) == len(set(flat.tolist()))                     # disjoint
     assert set(flat.tolist()) == set(np.flatnonzero(model.joint_mask).tolist())   # every angle and the root
+
+
+def test_patience_is_the_rounds_in_a_row_that_find_nothing_better():
+    model = BodyModel.default(rings=6, segments=8)
+    camera = Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=64, height=48)
+    sil = render_silhouette(model, model.pose(l_elbow=0.6), camera)
+    kw = dict(hypotheses=4, rounds=8, screen_iterations=1, refine_iterations=2, max_iterations=3)
+    runs = [search_frame(model, camera, sil, model.pose(), patience=p, **kw) for p in (1, 2, 3)]
+    # here the first round improves on the fit and no later one does: each unit of patience is one
+    # more round of 4 starts that ends with the same best
+    assert [r.hypotheses for r in runs] == [1 + 4 + 4 * p for p in (1, 2, 3)]
+    assert len({r.energy for r in runs}) == 1
+    with pytest.raises(ValueError, match="patience"):
+        search_frame(model, camera, sil, model.pose(), patience=0, **kw)
