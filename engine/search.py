@@ -129,7 +129,7 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
         found += results
         if results[0].energy < best.energy:
             best, spread, stale = results[0], scale, 0
-        else:               # nothing better: look farther, twice, before giving up
+        else:               # nothing better: look farther, ``patience`` times, before giving up
             spread, stale = 2 * spread, stale + 1
             if stale == patience:
                 break

@@ -17,7 +17,7 @@ spinning against Taichi's on the same cores made one such product take
 It also keeps freed memory for reuse (glibc's allocator, process-wide): an
 evaluation of 64 hypotheses allocates and frees temporaries of up to 94 MB at once,
 which glibc by default hands back to the system and faults in again page by
-page: such a batch took 156–206 ms so against 119–133 ms with the memory kept
+page: such a batch took 156–206 ms, against 119–133 ms with the memory kept
 (medians of 15 batches, two runs each, 2 cores).
 ``keep_heap=False`` leaves the allocator alone.
 """

@@ -128,7 +128,7 @@ class SubjectTracker:
         if self.state == "new" or self._last is None:
             return self._first(labels, stats, ids, image, roi, empty)
         expected = self._expected(prior)
-        self._others |= sum(int(stats[k, cv2.CC_STAT_AREA] >= cfg.others_area * self._area()) for k in ids) > 1
+        self._others |= np.count_nonzero(stats[ids, cv2.CC_STAT_AREA] >= cfg.others_area * self._area()) > 1
         if self.state == "lost":
             return self._reacquire(labels, stats, centroids, ids, image, empty)
         best, best_key = None, None
