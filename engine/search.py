@@ -8,7 +8,9 @@ so that samples go far along the directions the silhouette hardly
 constrains (limbs turning in depth) and little along those it pins down.
 To these it adds the discrete ambiguities of one view: each limb mirrored in
 depth about its joint's camera ray (its end on the same ray, at the limb's
-length from the joint), which a silhouette cannot tell apart. All
+length from the joint), which a silhouette cannot tell apart, and the whole
+body turned about the vertical (which way a silhouette faces is as hard to
+tell, and a fit following a turning person can bury the turn in its twists). All
 hypotheses are refined together by :func:`~silpose.engine.fit.fit_batch`; the
 best by energy seeds the next round.
 
@@ -38,11 +40,13 @@ SCALE = 8.0
 #: No sample moves an angle by more than this (radians) or the root by more than :data:`MAX_SHIFT` (metres).
 MAX_TURN = 0.6
 MAX_SHIFT = 0.15
+#: The body's turns about the vertical among each round's starts in one view (degrees).
+TURNS_DEG = (-90.0, -60.0, -30.0, 30.0, 60.0, 90.0, 180.0)
 
 
 def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int = 64, rounds: int = 6,
-                 scale: float = SCALE, flips: bool = True, screen_iterations: int = 3, keep: int | None = None,
-                 refine_iterations: int = 10, patience: int = 1, seed=0, **options) -> FitResult:
+                 scale: float = SCALE, flips: bool = True, turns=None, screen_iterations: int = 3,
+                 keep: int | None = None, refine_iterations: int = 10, patience: int = 1, seed=0, **options) -> FitResult:
     """Fit from ``init``, then search around the optimum with ``hypotheses`` starts per round.
 
     Parameters
@@ -50,7 +54,8 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
     model, camera, silhouette, init
         As :func:`~silpose.engine.fit.fit_frame`.
     hypotheses : int
-        Starts per round: the kinematic flips of the current best (one per
+        Starts per round: the current best turned about the vertical by each
+        of ``turns`` (:func:`heading_turns`), its kinematic flips (one per
         limb whose flip moves its end by more than 2 cm), the rest drawn from
         N(x*, scale² H⁻¹). All are fitted together for ``screen_iterations``
         on a coarser mesh of the same body (:func:`screening_model`) in the
@@ -69,6 +74,12 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
         :data:`MAX_TURN` radians per angle and :data:`MAX_SHIFT` m for the root).
     flips : bool
         Include the kinematic flips (about the first camera's rays).
+    turns : sequence of float, optional
+        The body's turns (degrees) among the starts; ``()`` for none. By
+        default :data:`TURNS_DEG` in one view and none in several: calibrated
+        views around the body see which way it faces, and there the turns
+        only take the place of samples (mocap, four views: dance_a 54 mm
+        without them, 90 with them; jump 48 and 66).
     screen_iterations, keep, refine_iterations : int
         The two stages of each round's refinement (see ``hypotheses``).
     patience : int
@@ -113,8 +124,11 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
     start = fit_batch(model, cams, observations, [init], **{**options, "max_iterations": 0})[0]   # H there
     tried, found, other, spread, stale = 1, [best], start, scale, 0
     cols = options.get("columns")
+    turns = (TURNS_DEG if len(cams) == 1 else ()) if turns is None else turns
     for _ in range(rounds if np.isfinite(best.energy) else 0):
-        starts = kinematic_flips(model, best.params, cams[0].center)[:hypotheses] if flips else []
+        starts = heading_turns(model, best.params, turns) if turns else []
+        starts += kinematic_flips(model, best.params, cams[0].center) if flips else []
+        starts = starts[:hypotheses]
         n = hypotheses - len(starts)
         share = n // 4 if other is not None and other.hessian is not None else 0
         starts += covariance_samples(model, best, n - share, spread, rng, cols, chains=True)
@@ -214,6 +228,37 @@ def chain_parameters(model: BodyModel) -> list[np.ndarray]:
     used = {i for chain in limbs_ for i in chain}
     spine = [model.index[d.name] for p in model.parts[1:] for d in p.dofs if model.index[d.name] not in used]
     return [np.array(c) for c in limbs_] + [np.array(spine), np.arange(6)]
+
+
+def heading_turns(model: BodyModel, params, turns_deg, *, untwist: bool = True) -> list:
+    """The body turned about the vertical through its root by each of ``turns_deg``, with the
+    twists about the spine's and the legs' long axes undone (``untwist``).
+
+    A silhouette tells little of which way a body faces, and a fit that follows a
+    turning person can put the turn into the twists of its waist and hips
+    instead (each a little cheaper than the root's rotation, from a pose that
+    is already twisted); from there no local step turns it back.
+
+    Examples
+    --------
+    >>> model = BodyModel.default(rings=6, segments=8)
+    >>> x = model.pose(root_ry=0.2, lumbar_y=0.3)
+    >>> [(round(float(y[model.index["root_ry"]]), 3), float(y[model.index["lumbar_y"]]))
+    ...  for y in heading_turns(model, x, (90.0, 180.0))]
+    [(1.771, 0.0), (3.342, 0.0)]
+    """
+    x0 = np.asarray(params, dtype=np.float64)
+    lo, hi = model.limits
+    ry = model.index["root_ry"]
+    twists = [model.index[n] for n in ("lumbar_y", "neck_y", "l_hip_y", "r_hip_y") if n in model.index]
+    out = []
+    for turn in turns_deg:
+        x = x0.copy()
+        x[ry] += np.deg2rad(turn)
+        if untwist:
+            x[twists] = 0.0
+        out.append(np.clip(x, lo, hi))
+    return out
 
 
 def limbs(model: BodyModel) -> list[tuple[int, int]]:

@@ -5,8 +5,10 @@ import pytest
 
 from silpose.engine import BodyModel, Camera, fit_frame, iou, render_silhouette, search_frame
 from silpose.engine.likelihood import Observation
-from silpose.engine.search import (chain_parameters, covariance_samples, half_resolution, kinematic_flips,
-                                   limbs)
+from scipy.spatial.transform import Rotation
+
+from silpose.engine.search import (chain_parameters, covariance_samples, half_resolution, heading_turns,
+                                   kinematic_flips, limbs)
 
 
 def test_a_flipped_limb_keeps_its_image_and_length(model, camera):
@@ -30,6 +32,24 @@ def test_a_flipped_limb_keeps_its_image_and_length(model, camera):
         assert np.all(y >= lo) and np.all(y <= hi)
     assert moved >= 2          # the raised arm and leg flip within their limits
     assert len(kinematic_flips(model, x, camera.center)) == len(flips) * (len(flips) + 1) // 2
+
+
+def test_a_turn_rotates_the_untwisted_body_about_the_vertical_through_its_root(model):
+    x = model.pose(root_tx=0.4, root_tz=-0.3, root_ry=0.5, root_rx=0.1, l_shoulder_x=0.9, r_knee=0.7,
+                   lumbar_x=0.2)
+    before = model.joint_positions(x)
+    root = model.kinematics(x).origin[0]
+    for turn, y in zip((30.0, -90.0, 180.0), heading_turns(model, x, (30.0, -90.0, 180.0))):
+        spun = Rotation.from_euler("y", turn, degrees=True).apply(before - root) + root
+        np.testing.assert_allclose(model.joint_positions(y), spun, atol=1e-9)
+    # the twists about the spine's and the legs' long axes are undone, the other angles kept
+    twisted = model.pose(lumbar_y=0.3, neck_y=-0.2, l_hip_y=0.4, r_hip_y=-0.4, l_elbow=0.5)
+    (y,) = heading_turns(model, twisted, (60.0,))
+    assert y[model.index["root_ry"]] == pytest.approx(np.deg2rad(60.0))
+    assert all(y[model.index[n]] == 0.0 for n in ("lumbar_y", "neck_y", "l_hip_y", "r_hip_y"))
+    assert y[model.index["l_elbow"]] == 0.5
+    (kept,) = heading_turns(model, twisted, (60.0,), untwist=False)
+    assert kept[model.index["lumbar_y"]] == 0.3
 
 
 def test_covariance_samples_follow_the_inverse_hessian(model, camera):
@@ -80,7 +100,7 @@ def test_patience_is_the_rounds_in_a_row_that_find_nothing_better():
     model = BodyModel.default(rings=6, segments=8)
     camera = Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=64, height=48)
     sil = render_silhouette(model, model.pose(l_elbow=0.6), camera)
-    kw = dict(hypotheses=4, rounds=8, screen_iterations=1, refine_iterations=2, max_iterations=3)
+    kw = dict(hypotheses=4, rounds=8, turns=(), screen_iterations=1, refine_iterations=2, max_iterations=3)
     runs = [search_frame(model, camera, sil, model.pose(), patience=p, **kw) for p in (1, 2, 3)]
     # here the first round improves on the fit and no later one does: each unit of patience is one
     # more round of 4 starts that ends with the same best
