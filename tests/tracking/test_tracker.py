@@ -225,3 +225,16 @@ def test_with_two_people_the_tracker_keeps_to_its_subject(tmp_path):
         assert f.fit["subject"]["candidates"] == 2 and f.fit["subject"]["reason"]
         assert iou(f.silhouette, walker[f.index]) > 0.9 and iou(f.silhouette, other) < 0.05
         assert f.fit["iou"] > 0.85
+
+
+def test_a_turning_walker_is_followed_round_the_turn(tmp_path):
+    """Frames 40-149 of the demo from the true pose: the walker turns from 109° to 203°. With the
+    search held to the prediction the fit put the turn in its twists and fell to IoU 0.81 over the
+    last 50 frames; free of it, and with the body's turns among its starts, the heading follows."""
+    demo = DemoSource(frames=110, start=40)
+    track(demo, tmp_path / "turn.mcap", init=truth_pose(demo, 40), images=False, progress=False)
+    frames = list(read_log(tmp_path / "turn.mcap"))
+    assert len(frames) == 110 and not [f.index for f in frames if f.fit["status"] == "failed"]
+    assert np.mean([f.fit["iou"] for f in frames[-50:]]) >= 0.85
+    ry = MODEL.index["root_ry"]
+    assert abs(np.degrees(frames[-1].fit["params"][ry] - demo.truth(149)[ry])) < 30
