@@ -67,7 +67,8 @@ class SubjectConfig:
     piece_inside: float = 0.5        #: other blobs this much inside the grown prediction, ...
     piece_colour: float = 0.8        #: ... and this much of the subject's colours, are its own
     fragment_area: float = 0.3       #: pieces under this × the blob's area, ...
-    fragment_margin: float = 0.15    #: ... within its box grown by this × its height, are its own
+    fragment_margin: float = 0.15    #: ... within its box grown by this × its height, ...
+    fragment_gap: float = 0.06       #: ... or this × its height from it, are its own
 
 
 @dataclass(frozen=True)
@@ -258,9 +259,10 @@ class SubjectTracker:
 
     def _with_fragments(self, blob, labels, stats, k, near=None, image=None):
         """``blob`` with the small pieces of the same person split off it (a thin shin opened
-        away, a pole in front): components under ``fragment_area`` × its area whose boxes lie
-        in its box grown by ``fragment_margin`` × its height, and, once the subject is known,
-        that touch ``near`` and are of the subject's colours (a piece of another person
+        away, a pole in front, a head above a collar the background shares): components under
+        ``fragment_area`` × its area whose boxes lie in its box grown by ``fragment_margin`` ×
+        its height or that come within ``fragment_gap`` × its height of it, and, once the subject
+        is known, that touch ``near`` and are of the subject's colours (a piece of another person
         passing behind is not; learned once, it would teach the subject their colours)."""
         cfg = self.config
         x, y, w, h = (int(v) for v in stats[k, :4])
@@ -268,7 +270,7 @@ class SubjectTracker:
         small = stats[:, cv2.CC_STAT_AREA] < cfg.fragment_area * stats[k, cv2.CC_STAT_AREA]
         inside = ((stats[:, 0] >= x - m) & (stats[:, 0] + stats[:, 2] <= x + w + m)
                   & (stats[:, 1] >= y - m) & (stats[:, 1] + stats[:, 3] <= y + h + m))
-        pieces = np.flatnonzero(small & inside)
+        pieces = np.flatnonzero(small & (inside | _within(blob, labels, stats, k, cfg.fragment_gap * h)))
         pieces = pieces[pieces != 0]
         if near is not None and pieces.size:
             pieces = np.intersect1d(pieces, np.unique(labels[near]))
@@ -317,6 +319,16 @@ class SubjectTracker:
     def _predicted_centroid(self, expected):
         ys, xs = np.nonzero(expected)
         return np.array([xs.mean(), ys.mean()]) if xs.size else self._last[1] + self._motion
+
+
+def _within(blob: np.ndarray, labels: np.ndarray, stats: np.ndarray, k: int, gap: float) -> np.ndarray:
+    """Which components (bool per label) come within ``gap`` pixels of ``blob`` (component ``k``):
+    those with a pixel in the blob grown by ``gap``."""
+    grown = _grown(blob, max(1, int(round(gap))))
+    out = np.zeros(len(stats), bool)
+    out[np.unique(labels[grown])] = True
+    out[[0, k]] = False
+    return out
 
 
 def _grown(mask: np.ndarray, radius: int) -> np.ndarray:

@@ -136,3 +136,21 @@ def test_alone_in_view_the_subject_is_kept_when_its_colours_drift():
     (a lone mocap subject's kick showed parts of other colours and was lost under the relative limit)."""
     assert _follow(SubjectConfig(min_area=50), bystander=False, other_rows=10)[2].state == "tracking"
     assert _follow(SubjectConfig(min_area=50), bystander=False, green=True)[2].state == "tracking"
+
+
+def test_a_head_split_off_by_a_collar_is_the_subjects():
+    """Mocap: the neck's colour matches the wall behind it, and the head is a blob of its own 5 %
+    of the height above the torso, outside the torso's box grown by 15 %. Dropped, it cost a
+    four-view track 150 mm (the silhouettes had no head, the model did); it is the subject's."""
+    img = np.zeros((80, 100, 3), np.uint8)
+    img[21:70, 40:52] = (0, 160, 0)                  # torso and legs, 49 px
+    img[10:19, 42:50] = (120, 160, 220)              # the head, 3 px above
+    roi = (35, 20, 25, 55)
+    follow = SubjectTracker(SubjectConfig(min_area=20))
+    mask, state = follow.choose(img.any(axis=2), img, roi=roi)
+    assert state.state == "tracking" and mask[10:19, 42:50].all() and mask[21:70, 40:52].all()
+    mask, state = follow.choose(img.any(axis=2), img, prior=mask)     # and so it stays
+    assert state.state == "tracking" and mask[10:19, 42:50].all()
+    # within a pixel only, the gap is too wide: what this checks is the gap rule
+    narrow = SubjectTracker(SubjectConfig(min_area=20, fragment_gap=0.02))
+    assert not narrow.choose(img.any(axis=2), img, roi=roi)[0][10:19].any()
