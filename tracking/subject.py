@@ -146,16 +146,17 @@ class SubjectTracker:
             return self._lose(len(ids), empty)
         k, blob, overlap = best
         grow = max(1, int(round(cfg.merge_margin * self._height())))
-        # the area one person would have at this blob's height (nearer the camera, bigger)
-        alone = self._area() * float(np.clip(stats[k, cv2.CC_STAT_HEIGHT] / self._height(), 0.7, 1.4)) ** 2
+        alone = self._alone(stats, [k])
         near = _grown(expected, grow)
-        # the pieces of a person split by something in front (a pole): mostly inside the grown
-        # prediction of the model (the last mask may hold someone else), of the subject's
-        # colours, and together no bigger than the person is
+        # the pieces of a person split by something in front (a pole) or by a collar the
+        # background shares (the head): mostly inside the grown prediction of the model (the last
+        # mask may hold someone else), of the subject's colours, and together no bigger than the
+        # person is at their joint height
         pieces = self._pieces(labels, stats, k, near if prior is None else _grown(prior, grow), image)
-        if pieces.any() and stats[pieces, cv2.CC_STAT_AREA].sum() + stats[k, cv2.CC_STAT_AREA] \
-                <= cfg.merge_ratio * alone:
-            blob = blob | pieces[labels]
+        if pieces.any():
+            joined = self._alone(stats, [k, *np.flatnonzero(pieces)])
+            if stats[pieces, cv2.CC_STAT_AREA].sum() + stats[k, cv2.CC_STAT_AREA] <= cfg.merge_ratio * joined:
+                blob, alone = blob | pieces[labels], joined
         area = int(blob.sum())
         mine = self.appearance.likely(image, blob, cfg.colour_floor)
         foreign = area - int(mine.sum())                 # of colours the subject hardly has
@@ -298,6 +299,14 @@ class SubjectTracker:
             return limit
         usual = self.config.colour_ratio * float(np.median(self._distances))
         return min(limit, max(self.config.colour_margin, usual))
+
+    def _alone(self, stats, ids) -> float:
+        """The area one person would have at the height of components ``ids`` together (nearer the
+        camera, taller and bigger); the height of the main piece alone would leave out a head split
+        off it, and a blob with its head would look like two people."""
+        top = stats[ids, cv2.CC_STAT_TOP].min()
+        height = (stats[ids, cv2.CC_STAT_TOP] + stats[ids, cv2.CC_STAT_HEIGHT]).max() - top
+        return self._area() * float(np.clip(height / self._height(), 0.7, 1.4)) ** 2
 
     def _height(self) -> float:
         """The subject's typical height in pixels (median of its last frames alone)."""

@@ -144,13 +144,15 @@ def test_a_head_split_off_by_a_collar_is_the_subjects():
     four-view track 150 mm (the silhouettes had no head, the model did); it is the subject's."""
     img = np.zeros((80, 100, 3), np.uint8)
     img[21:70, 40:52] = (0, 160, 0)                  # torso and legs, 49 px
-    img[10:19, 42:50] = (120, 160, 220)              # the head, 3 px above
+    img[7:19, 42:50] = (120, 160, 220)               # the head, 3 px above
     roi = (35, 20, 25, 55)
     follow = SubjectTracker(SubjectConfig(min_area=20))
     mask, state = follow.choose(img.any(axis=2), img, roi=roi)
-    assert state.state == "tracking" and mask[10:19, 42:50].all() and mask[21:70, 40:52].all()
-    mask, state = follow.choose(img.any(axis=2), img, prior=mask)     # and so it stays
-    assert state.state == "tracking" and mask[10:19, 42:50].all()
+    assert state.state == "tracking" and mask[7:19, 42:50].all() and mask[21:70, 40:52].all()
+    # and so it stays, alone: one person's area is taken at the height of the torso and the head
+    # together (at the torso's, 0.6 of it, the blob looked like 1.4 people, a merge)
+    mask, state = follow.choose(img.any(axis=2), img, prior=mask)
+    assert state.state == "tracking" and mask[7:19, 42:50].all()
     # within a pixel only, the gap is too wide: what this checks is the gap rule
     narrow = SubjectTracker(SubjectConfig(min_area=20, fragment_gap=0.02))
-    assert not narrow.choose(img.any(axis=2), img, roi=roi)[0][10:19].any()
+    assert not narrow.choose(img.any(axis=2), img, roi=roi)[0][7:19].any()
