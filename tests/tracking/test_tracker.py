@@ -232,7 +232,8 @@ def test_a_turning_walker_is_followed_round_the_turn(tmp_path):
     search held to the prediction the fit put the turn in its twists and fell to IoU 0.81 over the
     last 50 frames; free of it, and with the body's turns among its starts, the heading follows."""
     demo = DemoSource(frames=110, start=40)
-    track(demo, tmp_path / "turn.mcap", init=truth_pose(demo, 40), images=False, progress=False)
+    track(None, tmp_path / "turn.mcap", start=40, frames=110, init=truth_pose(demo, 40), images=False,
+          progress=False)
     frames = list(read_log(tmp_path / "turn.mcap"))
     assert len(frames) == 110 and not [f.index for f in frames if f.fit["status"] == "failed"]
     assert np.mean([f.fit["iou"] for f in frames[-50:]]) >= 0.85
