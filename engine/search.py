@@ -46,7 +46,8 @@ TURNS_DEG = (-90.0, -60.0, -30.0, 30.0, 60.0, 90.0, 180.0)
 
 def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int = 64, rounds: int = 6,
                  scale: float = SCALE, flips: bool = True, turns=None, screen_iterations: int = 3,
-                 keep: int | None = None, refine_iterations: int = 10, patience: int = 1, seed=0, **options) -> FitResult:
+                 keep: int | None = None, refine_iterations: int = 10, patience: int = 1, seed=0,
+                 **options) -> FitResult:
     """Fit from ``init``, then search around the optimum with ``hypotheses`` starts per round.
 
     Parameters

@@ -155,7 +155,8 @@ class SubjectTracker:
         pieces = self._pieces(labels, stats, k, near if prior is None else _grown(prior, grow), image)
         if pieces.any():
             joined = self._alone(stats, [k, *np.flatnonzero(pieces)])
-            if stats[pieces, cv2.CC_STAT_AREA].sum() + stats[k, cv2.CC_STAT_AREA] <= cfg.merge_ratio * joined:
+            together = stats[pieces, cv2.CC_STAT_AREA].sum() + stats[k, cv2.CC_STAT_AREA]
+            if together <= cfg.merge_ratio * joined:
                 blob, alone = blob | pieces[labels], joined
         area = int(blob.sum())
         mine = self.appearance.likely(image, blob, cfg.colour_floor)

@@ -18,8 +18,9 @@ processing. :class:`Tracker` supplies both around
    resolution) or an energy far above the running median, and *recover* by
    searching beyond the fit's basin, free of the prediction: hypotheses
    sampled along its inflated covariance plus kinematic flips of the limbs
-   (and, in one view, turns of the whole body), refined in batches (:func:`~silpose.engine.search.search_frame`,
-   Sminchisescu & Triggs 2001, 2003); the search's fit wins when its IoU
+   (and, in one view, turns of the whole body), refined in batches
+   (:func:`~silpose.engine.search.search_frame`, Sminchisescu & Triggs
+   2001, 2003); the search's fit wins when its IoU
    is clearly higher (``recovered``), and a frame that still fails is
    logged ``failed``. A weak but not failed fit (an IoU a little under the
    usual) searches too;
