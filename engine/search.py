@@ -127,7 +127,7 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
     cols = options.get("columns")
     turns = (TURNS_DEG if len(cams) == 1 else ()) if turns is None else turns
     for _ in range(rounds if np.isfinite(best.energy) else 0):
-        starts = heading_turns(model, best.params, turns) if turns else []
+        starts = heading_turns(model, best.params, turns)
         starts += kinematic_flips(model, best.params, cams[0].center) if flips else []
         starts = starts[:hypotheses]
         n = hypotheses - len(starts)
