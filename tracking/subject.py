@@ -175,7 +175,9 @@ class SubjectTracker:
             part = blob & near & mine
             if part.sum() >= cfg.part_area * alone:
                 blob, colour, behind = part, self.appearance.distance(image, part), True
-        if colour > (cfg.max_colour if merged else limit):
+        # the part left of someone in front need only be as like the subject as a blob taken back
+        # after a loss: some of the other's pixels share the subject's colours and stay in it
+        if colour > (cfg.max_colour if merged else cfg.reacquire_colour if behind else limit):
             return self._lose(len(ids), empty, colour)
         if not (merged or behind):
             self._distances.append(colour)

@@ -1,5 +1,8 @@
 """The ``real`` bench suite says so, and skips, when the footage is not installed."""
 
+import cv2
+import numpy as np
+
 from silpose.tracking.benchmarks import real
 
 
@@ -8,3 +11,36 @@ def test_real_suite_skips_without_the_footage(monkeypatch, tmp_path):
     rows = real.bench_real(quick=True)
     assert len(rows) == 1 and rows[0].median_ms is None
     assert rows[0].note.startswith("skipped:") and "apt-get install opencv-doc" in rows[0].note
+
+
+def _crossing(path):
+    """A light-blue walker going right (the chosen person) and a bigger one in black going left
+    in front of it, over a grey floor; the black one hides it wholly at frames 22-23. Both have
+    left by frame 40 and the video goes on empty to 80, so that its median is the floor."""
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10, (320, 240))
+    for k in range(80):
+        image = np.full((240, 320, 3), 128, np.uint8)
+        if k >= 40:
+            writer.write(image)
+            continue
+        x = 40 + 4 * k
+        image[100:130, x:x + 20], image[130:160, x:x + 20] = (230, 200, 150), (150, 80, 40)
+        y = 260 - 6 * k
+        image[100:160, y:y + 30] = (20, 20, 20)
+        writer.write(image)
+    writer.release()
+
+
+def test_the_judge_says_unseen_behind_someone_and_finds_the_person_again(tmp_path):
+    """The judge's own reference follows the chosen person, not the one who hid them."""
+    video = tmp_path / "crossing.avi"
+    _crossing(video)
+    truth = real.reference(video, (38, 98, 24, 64), 0, 40)
+    assert truth.states[:15] == ["alone"] * 15
+    assert truth.states[22] == truth.states[23] == "unseen"
+    for k in (30, 39):                          # apart again: on the light-blue one, not the black one
+        ys, xs = np.nonzero(truth.masks[k])
+        assert truth.states[k] == "alone" and abs(xs.mean() - (50 + 4 * k)) < 3
+        assert truth.others[k][:, 260 - 6 * k:290 - 6 * k].any()
+    hidden = real.score([truth.others[22]], real.Reference(truth.masks[22:23], ["unseen"], truth.others[22:23]))
+    assert hidden["on_someone_else"] == [True] and hidden["ious"] == [None]

@@ -131,6 +131,34 @@ def test_someone_in_front_of_the_subject_leaves_its_own_pixels():
     assert mask[10:60, 28:40].all() and not mask[60:70].any()       # not the bluish bottom in front
 
 
+def _behind(front_rows, config=SubjectConfig(min_area=50)):
+    """The striped subject with a 2-row blue bag, then someone in that blue in front of its bottom
+    ``front_rows`` rows: the pixels of the subject's colours near it include the other's blue."""
+    def image(x0, red_rows, rows):
+        img = _striped(x0, red_rows, bystander=True)
+        img[70 - max(rows, 2):70, x0:x0 + 12] = (200, 120, 0)
+        return img
+    tracker = SubjectTracker(config)
+    first = image(20, 30, 0)
+    tracker.choose(first.any(axis=2), first, roi=(15, 5, 25, 70))
+    for k, rows in enumerate([26, 34, 28, 32, 27, 33, 30]):
+        img = image(21 + k, rows, 0)
+        assert tracker.choose(img.any(axis=2), img)[1].state == "tracking"
+    other = image(28, 30, front_rows)
+    return tracker.choose(other.any(axis=2), other)[1]
+
+
+def test_a_subject_partly_behind_someone_sharing_a_colour_is_kept():
+    """vtest, frame 149: the chosen person behind the man in black, whose dark clothes share the
+    person's jeans' colours. Its pixels of its own colours (0.34 from it: over the relative limit of
+    0.25, under the 0.4 of a blob taken back after a loss) are kept, as in a merge; with 25 of its 60
+    rows covered (0.43) it is lost; and held to the relative limit it was lost too."""
+    state = _behind(20)
+    assert state.state == "merged" and 0.25 < state.colour < 0.4
+    assert _behind(25).state == "lost"
+    assert _behind(20, SubjectConfig(min_area=50, reacquire_colour=0.25)).state == "lost"
+
+
 def test_alone_in_view_the_subject_is_kept_when_its_colours_drift():
     """Nobody else was ever in view: the same change of colours is the subject turning, not a switch
     (a lone mocap subject's kick showed parts of other colours and was lost under the relative limit)."""

@@ -23,6 +23,7 @@ import json
 import os
 import statistics
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -48,14 +49,40 @@ def footage() -> Path:
     return path
 
 
-def reference(path: Path, roi, start: int, frames: int) -> tuple[list[np.ndarray], list[bool]]:
-    """The chosen person's independent foreground mask in each tracked frame, and whether
-    that blob holds others too (merged).
+#: Bhattacharyya distance (OpenCV's, RGB histograms of 8³ bins) from the person's colours above which
+#: a blob is someone else: the four subjects' own blobs stay at 0.33 or under, the man in black who
+#: walks in front of subject 120 is at 0.50–0.77, and a blob of both at 0.36–0.42.
+SOMEONE_ELSE = 0.45
+#: A blob over this × the person's usual area holds others too (merged).
+MERGED = 1.6
 
-    The blob followed is the component that best overlaps the last one (dilated). A blob
-    over 1.6 × the person's first area is a merge: it is the reference while it lasts
-    (flagged), and when it splits the person is the piece of a person's size nearest to
-    where the last motion seen alone puts them.
+
+@dataclass
+class Reference:
+    """The judge's own view of the chosen person, per frame (:func:`reference`)."""
+
+    masks: list        #: the person's blob (all False where unseen)
+    states: list       #: "alone", "merged" (the blob holds others too) or "unseen"
+    others: list       #: every other foreground blob, one mask
+
+
+def _colours(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    hist = cv2.calcHist([image], [0, 1, 2], mask.view(np.uint8), [8, 8, 8], [0, 256] * 3)
+    return cv2.normalize(hist, hist, 1, 0, cv2.NORM_L1)
+
+
+def reference(path: Path, roi, start: int, frames: int) -> Reference:
+    """The chosen person's independent foreground in each tracked frame.
+
+    The foreground is a median background of every 16th frame of the whole video, a max-channel
+    difference over 30 grey levels, opened and closed. The person is the blob in ``roi`` on the
+    first frame, then the blob that best overlaps the last one (dilated). A blob over
+    :data:`MERGED` × the person's usual area holds others too: it is the reference while it lasts
+    (flagged ``merged``). One of a person's size there but of another's colours (its RGB histogram
+    over :data:`SOMEONE_ELSE` from the mean of the first three frames') is someone in front of the
+    person, who is hidden (``unseen``). When a merge splits, or once the person was unseen, the person is the blob of a
+    person's size and colours nearest to where the last motion seen alone puts them (within their
+    height and the motion since).
     """
     cap = cv2.VideoCapture(str(path))
     video = []
@@ -67,68 +94,104 @@ def reference(path: Path, roi, start: int, frames: int) -> tuple[list[np.ndarray
     background = np.median(np.stack(video[::16]), axis=0).astype(np.uint8)
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
     x, y, w, h = roi
-    previous = np.zeros(background.shape[:2], np.uint8)
-    previous[y:y + h, x:x + w] = 1
-    out, merged, areas = [], [], []
+    previous = np.zeros(background.shape[:2], bool)
+    previous[y:y + h, x:x + w] = True
+    out = Reference([], [], [])
+    colours, areas = [], []
     seen = velocity = None                 # (frame, centroid) last seen alone, and px per frame
+    height = h
     for k, image in enumerate(video[start:start + frames]):
         changed = (cv2.absdiff(image, background).max(axis=2) > 30).astype(np.uint8)
         changed = cv2.morphologyEx(cv2.morphologyEx(changed, cv2.MORPH_OPEN, kernel), cv2.MORPH_CLOSE, kernel)
         n, labels, stats, centroids = cv2.connectedComponentsWithStats(changed)
-        near = cv2.dilate(previous, np.ones((9, 9), np.uint8)).astype(bool)
-        votes = np.bincount(labels[near], minlength=n)
-        votes[0] = 0
-        best = int(np.argmax(votes)) if votes.max() else 0
+        model = np.mean(colours[:3], axis=0) if colours else None
+
+        def distance(i):
+            return 0.0 if model is None else cv2.compareHist(model, _colours(image, labels == i),
+                                                              cv2.HISTCMP_BHATTACHARYYA)
+
         typical = float(np.median(areas[:5])) if areas else None
-        if merged and merged[-1] and seen is not None and stats[best, 4] <= 1.6 * typical:
-            # the merge split: the person-sized piece nearest to where the person should be
+        best = 0
+        if previous.any():
+            votes = np.bincount(labels[cv2.dilate(previous.view(np.uint8), np.ones((9, 9), np.uint8)) > 0],
+                                minlength=n)
+            votes[0] = 0
+            best = int(np.argmax(votes)) if votes.max() else 0
+            if best and typical and stats[best, 4] <= MERGED * typical and distance(best) > SOMEONE_ELSE:
+                best = 0                   # one person, someone else, in the person's place: hidden behind them
+        split = out.states and out.states[-1] == "merged" and best and stats[best, 4] <= MERGED * typical
+        if seen is not None and (not best or split):
+            # unseen or the merge split: the blob of a person's size and colours nearest to where they should be
             guess = seen[1] + velocity * (k - seen[0])
-            sized = [i for i in range(1, n) if 0.5 * typical <= stats[i, 4] <= 1.6 * typical]
-            if sized:
-                best = min(sized, key=lambda i: np.linalg.norm(centroids[i] - guess))
-        blob = labels == best if best else np.zeros_like(near)
-        is_merged = typical is not None and blob.sum() > 1.6 * typical
-        if not is_merged and blob.any():
+            reach = height + np.linalg.norm(velocity) * (k - seen[0])
+            sized = [i for i in range(1, n) if 0.5 * typical <= stats[i, 4] <= MERGED * typical
+                     and np.linalg.norm(centroids[i] - guess) <= reach and distance(i) <= SOMEONE_ELSE]
+            best = min(sized, key=lambda i: np.linalg.norm(centroids[i] - guess)) if sized else 0
+        blob = labels == best if best else np.zeros(labels.shape, bool)
+        state = "unseen" if not best else "merged" if typical and blob.sum() > MERGED * typical else "alone"
+        if state == "alone":
             centre = centroids[best]
             if seen is not None and k > seen[0]:
                 velocity = (centre - seen[1]) / (k - seen[0])
-            seen = (k, centre)
+            seen, height = (k, centre), stats[best, 3]
             velocity = np.zeros(2) if velocity is None else velocity
             areas.append(int(blob.sum()))
-        out.append(blob)
-        merged.append(bool(is_merged))
-        previous = blob.astype(np.uint8)
-    return out, merged
+            colours.append(_colours(image, blob))
+        out.masks.append(blob)
+        out.states.append(state)
+        out.others.append((labels > 0) & ~blob)
+        previous = blob
+    return out
 
 
 def judge(path: Path, log_path: Path, roi=ROI, start=START, frames=FRAMES) -> dict:
-    """Per frame: IoU of the logged pose (rendered with the logged camera and body size) with
-    the reference, whether the model is on the chosen person, and whether the reference blob
-    holds others too (:func:`reference`)."""
+    """:func:`score` of the logged poses, each rendered with the logged camera and body size,
+    against :func:`reference`."""
     from mcap.reader import make_reader
 
     from silpose.engine import Camera, render_silhouette
-    from silpose.engine.metrics import iou
     from silpose.tracking.log import read_log
     from silpose.tracking.log.export import with_bodies
 
-    truth, merged_reference = reference(path, roi, start, frames)
     with open(log_path, "rb") as fh:
         meta = next(json.loads(m.data) for _, _, m in make_reader(fh).iter_messages(topics=["/config"]))
     camera = Camera.from_dict(meta["camera"] if "camera" in meta else meta["cameras"][0])
-    ious, on, merged = [], [], list(merged_reference)
-    for (rec, model), blob in zip(with_bodies(read_log(log_path)), truth):
-        fit = rec.fit
-        if not fit["params"]:
+    masks = [render_silhouette(model, np.asarray(rec.fit["params"]), camera) if rec.fit["params"] else None
+             for rec, model in with_bodies(read_log(log_path))]
+    return score(masks, reference(path, roi, start, frames))
+
+
+def score(masks: list, truth: Reference) -> dict:
+    """Per frame: the reference's state; the IoU of the model's mask (None: no pose) with the
+    person's blob and whether the model is on the person (its centre inside the blob's box), both
+    None where the person is unseen; and whether the model is on someone else (over half its
+    pixels on other blobs).
+
+    Examples
+    --------
+    >>> person, other = np.zeros((20, 20), bool), np.zeros((20, 20), bool)
+    >>> person[2:10, 2:6], other[2:10, 12:16] = True, True
+    >>> truth = Reference([person, np.zeros_like(person)], ["alone", "unseen"], [other, other])
+    >>> score([person, other], truth)
+    {'ious': [1.0, None], 'on_person': [True, None], 'states': ['alone', 'unseen'], 'on_someone_else': [False, True]}
+    """
+    from silpose.engine.metrics import iou
+
+    ious, on, elsewhere = [], [], []
+    for mask, blob, state, others in zip(masks, truth.masks, truth.states, truth.others):
+        elsewhere.append(bool(mask is not None and mask.any() and (mask & others).sum() > 0.5 * mask.sum()))
+        if state == "unseen":
+            ious.append(None)
+            on.append(None)
+        elif mask is None or not mask.any():
             ious.append(0.0)
             on.append(False)
-            continue
-        mask = render_silhouette(model, np.asarray(fit["params"]), camera)
-        ious.append(float(iou(mask, blob)))
-        ys, xs = np.nonzero(mask)
-        bx, by, bw, bh = cv2.boundingRect(blob.view(np.uint8))
-        on.append(bool(xs.size) and bx <= xs.mean() <= bx + bw and by <= ys.mean() <= by + bh)
-    return {"ious": ious, "on_person": on, "merged": merged}
+        else:
+            ious.append(float(iou(mask, blob)))
+            ys, xs = np.nonzero(mask)
+            bx, by, bw, bh = cv2.boundingRect(blob.view(np.uint8))
+            on.append(bool(bx <= xs.mean() <= bx + bw and by <= ys.mean() <= by + bh))
+    return {"ious": ious, "on_person": on, "states": list(truth.states), "on_someone_else": elsewhere}
 
 
 def save_overlays(log_path: Path, folder: Path, indices, *, width: int = 480,
@@ -157,32 +220,38 @@ def bench_real(quick: bool) -> list[Row]:
     except Skip as exc:
         return [Row("real", "vtest.avi", "silpose", "-", note=f"skipped: {exc}")]
     frames = 10 if quick else FRAMES
-    rows, everything = [], {"ious": [], "on": [], "alone": [], "ms": []}
+    rows, everything = [], {"ious": [], "on": [], "alone": [], "ms": [], "else": []}
     for roi, start in SUBJECTS[:1] if quick else SUBJECTS:
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "real.mcap"
             summary = track(str(path), out, start=start, frames=frames, roi=roi, progress=False,
                             images=False)   # the CLI's defaults: what a user with a --roi gets
             result = judge(path, out, roi=roi, start=start, frames=frames)
-        ious, on, merged = result["ious"], result["on_person"], result["merged"]
-        alone = [v for v, m in zip(ious, merged) if not m]
+        seen = [s != "unseen" for s in result["states"]]
+        ious = [v for v in result["ious"] if v is not None]
+        on = [v for v in result["on_person"] if v is not None]
+        alone = [v for v, s in zip(result["ious"], result["states"]) if s == "alone"]
         tracked = summary.frame_ms[1:] or summary.frame_ms
-        for key, values in (("ious", ious), ("on", on), ("alone", alone), ("ms", tracked)):
+        for key, values in (("ious", ious), ("on", on), ("alone", alone), ("ms", tracked),
+                            ("else", result["on_someone_else"])):
             everything[key] += values
         accuracy = {"mean_iou": round(statistics.mean(ious), 3), "min_iou": round(min(ious), 3),
                     "mean_iou_alone": round(statistics.mean(alone), 3) if alone else None,
-                    "merged_frames": sum(merged), "on_person": f"{sum(on)}/{len(on)}",
+                    "merged_frames": result["states"].count("merged"), "unseen_frames": seen.count(False),
+                    "on_person": f"{sum(on)}/{len(on)}", "on_someone_else": sum(result["on_someone_else"]),
                     "fps": round(1e3 * len(tracked) / sum(tracked), 2), "fps_run": round(summary.fps, 3),
                     "failures": summary.failures}
         rows.append(Row("real", f"vtest.avi from frame {start} (tracked)", "silpose",
                         f"{frames} frames 768x576", median_ms=statistics.median(tracked),
                         min_ms=min(tracked), max_ms=max(tracked), repeats=len(tracked), accuracy=accuracy,
-                        note=f"roi {roi}; IoU against an own median background + the person's blob"))
+                        note=f"roi {roi}; IoU where the person is seen, against an own median background "
+                             "+ the person's blob"))
     ms = everything["ms"]
     rows.append(Row("real", "vtest.avi, every subject", "silpose", f"{len(ms)} tracked frames 768x576",
                     median_ms=statistics.median(ms), min_ms=min(ms), max_ms=max(ms), repeats=len(ms),
                     accuracy={"mean_iou": round(statistics.mean(everything["ious"]), 3),
                               "mean_iou_alone": round(statistics.mean(everything["alone"]), 3),
                               "on_person": f"{sum(everything['on'])}/{len(everything['on'])}",
+                              "on_someone_else": sum(everything["else"]),
                               "fps": round(1e3 * len(ms) / sum(ms), 2)}))
     return rows
