@@ -7,14 +7,18 @@ Debian's ``opencv-doc`` package installs under
 it is not installed (``apt-get install opencv-doc``). Nothing is copied.
 
 Four people are tracked, 40 frames each (:data:`SUBJECTS`). The run is judged
-independently of the tracker's code path: a median
-background of every 16th frame of the whole video (numpy), a max-channel
+independently of the tracker's code path (:func:`reference`, :func:`score`): a
+median background of every 16th frame of the whole video (numpy), a max-channel
 difference above 30 grey levels opened and closed with OpenCV, and the chosen
 person's blob followed frame to frame as the connected component that best
-overlaps the previous one (dilated). The logged pose, rendered with the logged
-camera, is compared with that blob: IoU per frame, and whether the model is on
-the chosen person (its centre inside the blob's box) in every frame. fps is the
-tracker's own per-frame time (:attr:`Summary.frame_ms`).
+overlaps the previous one (dilated), checked by its RGB histogram: a blob of one
+person's size but someone else's colours in the person's place means the person
+is hidden behind them (``unseen``), and they are found again by size, colours
+and motion. The logged pose, rendered with the logged camera, is compared with
+that blob where the person is seen: IoU per frame, and whether the model is on
+the chosen person (its centre inside the blob's box); in every frame, whether it
+is on someone else (over half its pixels on other blobs). fps is the tracker's
+own per-frame time (:attr:`Summary.frame_ms`).
 """
 
 from __future__ import annotations
