@@ -13,16 +13,20 @@ import numpy as np
 
 from silpose.engine import BodyModel, Camera
 
-__all__ = ["standing_poses"]
+__all__ = ["nearest_to_rays", "standing_poses"]
 
 
-def standing_poses(model: BodyModel, camera: Camera, mask: np.ndarray, rest=None, *, headings_deg,
+def standing_poses(model: BodyModel, camera, mask, rest=None, *, headings_deg,
                    arms_deg) -> list[np.ndarray]:
     """Upright poses stood on the floor below the silhouette, at several headings and strides.
 
-    The box's bottom-centre pixel is back-projected onto the floor y = 0
-    (the feet); when its ray does not reach the floor, the depth comes from
-    the box height against the model's height. Each heading of
+    In one view the box's bottom-centre pixel is back-projected onto the floor
+    y = 0 (the feet); when its ray does not reach the floor, the depth comes
+    from the box height against the model's height. With several views
+    (``camera`` and ``mask`` lists) the feet are below the point nearest to
+    every view's ray through its silhouette's centroid (:func:`nearest_to_rays`):
+    one view's feet pixel is a few pixels of depth, and a start misplaced by
+    20 cm in walk's 4-view mocap scene faced the wrong way. Each heading of
     ``headings_deg`` is tried standing, and in mid-stride with either leg
     forward (arms swinging opposite), each with the arms down and raised
     sideways to each of ``arms_deg``, its lowest point on the floor. Shape and
@@ -38,13 +42,18 @@ def standing_poses(model: BodyModel, camera: Camera, mask: np.ndarray, rest=None
     (6, True)
     """
     rest = model.rest_pose() if rest is None else np.asarray(rest, dtype=np.float64)
-    height = float(np.ptp(model.mesh(rest).vertices[:, 1]))
-    ys, xs = np.nonzero(mask)
-    u, v = 0.5 * (xs.min() + xs.max()), float(ys.max())
-    ray = camera.R.T @ np.array([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy, 1.0])
-    depth = camera.fy * height / max(ys.max() - ys.min() + 1, 1)   # camera-frame z of the feet
-    s = -camera.center[1] / ray[1] if ray[1] < 0 else depth
-    feet = camera.center + s * ray
+    cameras = list(camera) if isinstance(camera, (list, tuple)) else [camera]
+    masks = list(mask) if isinstance(mask, (list, tuple)) else [mask]
+    if len(cameras) > 1:
+        feet = nearest_to_rays([c.center for c in cameras],
+                               [_ray(c, *np.nonzero(m)[::-1]) for c, m in zip(cameras, masks)])
+    else:
+        camera, mask = cameras[0], masks[0]
+        height = float(np.ptp(model.mesh(rest).vertices[:, 1]))
+        ys, xs = np.nonzero(mask)
+        ray = _ray(camera, np.array([0.5 * (xs.min() + xs.max())]), np.array([float(ys.max())]))
+        depth = camera.fy * height / max(ys.max() - ys.min() + 1, 1)   # camera-frame z of the feet
+        feet = camera.center + (-camera.center[1] / ray[1] if ray[1] < 0 else depth) * ray
     base = model.pose(rest, root_tx=feet[0], root_tz=feet[2])
     strides = [{}]
     for lead, trail in (("l", "r"), ("r", "l")):
@@ -60,3 +69,28 @@ def standing_poses(model: BodyModel, camera: Camera, mask: np.ndarray, rest=None
             x[model.index["root_ty"]] -= model.mesh(x).vertices[:, 1].min()  # feet down
             out.append(x)
     return out
+
+
+def _ray(camera: Camera, us: np.ndarray, vs: np.ndarray) -> np.ndarray:
+    """The world direction of the ray through the mean of pixels ``(us, vs)``, unnormalised (the
+    camera frame's z is 1)."""
+    u, v = float(np.mean(us)), float(np.mean(vs))
+    return camera.R.T @ np.array([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy, 1.0])
+
+
+def nearest_to_rays(origins, directions) -> np.ndarray:
+    """The point nearest, in the least-squares sense, to the lines ``origin + t · direction``.
+
+    Examples
+    --------
+    >>> p = nearest_to_rays([(0, 1, 5), (5, 1, 0)], [(0, 0, -1), (-1, 0, 0)])
+    >>> np.round(p, 6).tolist()
+    [0.0, 1.0, 0.0]
+    """
+    A, b = np.zeros((3, 3)), np.zeros(3)
+    for c, d in zip(origins, directions):
+        d = np.asarray(d, dtype=np.float64) / np.linalg.norm(d)
+        P = np.eye(3) - np.outer(d, d)
+        A += P
+        b += P @ np.asarray(c, dtype=np.float64)
+    return np.linalg.solve(A, b)

@@ -480,8 +480,8 @@ class Tracker:
             init, self.init = self.init, None
             return self._fit(target, init, fits, reference=init)
         cfg = self.config
-        candidates = standing_poses(self.model, self.camera, target[0].silhouette, self._rest,  # first view
-                                    headings_deg=cfg.start_headings_deg, arms_deg=cfg.start_arms_deg)
+        candidates = standing_poses(self.model, [t.camera for t in target], [t.silhouette for t in target],
+                                    self._rest, headings_deg=cfg.start_headings_deg, arms_deg=cfg.start_arms_deg)
         quick = sorted(self._fits(target, candidates, fits, self.config.start_iterations),
                        key=_iou_key, reverse=True)
         chosen = [q.params for q in quick[: self.config.start_refine]]
