@@ -44,3 +44,11 @@ def test_the_judge_says_unseen_behind_someone_and_finds_the_person_again(tmp_pat
         assert truth.others[k][:, 260 - 6 * k:290 - 6 * k].any()
     hidden = real.score([truth.others[22]], real.Reference(truth.masks[22:23], ["unseen"], truth.others[22:23]))
     assert hidden["on_someone_else"] == [True] and hidden["ious"] == [None]
+
+
+def test_hold_out_subjects_are_the_biggest_person_shaped_blob(tmp_path):
+    video = tmp_path / "crossing.avi"
+    _crossing(video)
+    (roi, start), = real.hold_out_subjects(video, (0,))
+    assert start == 0 and all(abs(a - b) <= 2 for a, b in zip(roi, (260, 100, 30, 60)))   # the black walker
+    assert real.hold_out_subjects(video, (60,)) == []                                      # nobody left

@@ -43,6 +43,9 @@ VTEST = Path("/usr/share/doc/opencv-doc/examples/data/vtest.avi")
 SUBJECTS = (((250, 214, 40, 100), 0), ((690, 217, 37, 87), 120), ((451, 250, 31, 104), 240),
             ((408, 242, 22, 79), 280))
 ROI, START, FRAMES = SUBJECTS[0][0], SUBJECTS[0][1], 40
+#: First frames of the hold-out subjects (:func:`hold_out_subjects`), every 120 frames between the
+#: chosen four's.
+HOLD_OUT_STARTS = (60, 180, 360, 480, 600, 720)
 
 
 def footage() -> Path:
@@ -75,6 +78,43 @@ def _colours(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return cv2.normalize(hist, hist, 1, 0, cv2.NORM_L1)
 
 
+def _video(path: Path) -> tuple[list, np.ndarray]:
+    """Every frame of the video, and the median of every 16th: the judge's background."""
+    cap = cv2.VideoCapture(str(path))
+    video = []
+    while True:
+        ok, image = cap.read()
+        if not ok:
+            break
+        video.append(image)
+    return video, np.median(np.stack(video[::16]), axis=0).astype(np.uint8)
+
+
+def _foreground(image: np.ndarray, background: np.ndarray) -> np.ndarray:
+    """The judge's foreground: a max-channel difference over 30 grey levels, opened and closed."""
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
+    changed = (cv2.absdiff(image, background).max(axis=2) > 30).astype(np.uint8)
+    return cv2.morphologyEx(cv2.morphologyEx(changed, cv2.MORPH_OPEN, kernel), cv2.MORPH_CLOSE, kernel)
+
+
+def hold_out_subjects(path: Path, starts=HOLD_OUT_STARTS) -> list[tuple]:
+    """``(roi, start)`` of a person chosen by a fixed rule at each of ``starts``, for subjects no one
+    here picked or tuned on: the biggest blob of the judge's foreground of 800–4,000 px that is at
+    least 1.8 times as tall as wide and 10 px clear of the image's edges (starts without one are
+    left out). The rule can pick two people in one blob; it is what a user's box might be too."""
+    video, background = _video(path)
+    out = []
+    for start in starts:
+        n, _, stats, _ = cv2.connectedComponentsWithStats(_foreground(video[start], background))
+        h, w = background.shape[:2]
+        shaped = [i for i in range(1, n) if 800 <= stats[i, 4] <= 4000 and stats[i, 3] >= 1.8 * stats[i, 2]
+                  and stats[i, 0] > 10 and stats[i, 1] > 10 and stats[i, 0] + stats[i, 2] < w - 10
+                  and stats[i, 1] + stats[i, 3] < h - 10]
+        if shaped:
+            out.append((tuple(int(v) for v in stats[max(shaped, key=lambda i: stats[i, 4]), :4]), start))
+    return out
+
+
 def reference(path: Path, roi, start: int, frames: int) -> Reference:
     """The chosen person's independent foreground in each tracked frame.
 
@@ -88,15 +128,7 @@ def reference(path: Path, roi, start: int, frames: int) -> Reference:
     person's size and colours nearest to where the last motion seen alone puts them (within their
     height and the motion since).
     """
-    cap = cv2.VideoCapture(str(path))
-    video = []
-    while True:
-        ok, image = cap.read()
-        if not ok:
-            break
-        video.append(image)
-    background = np.median(np.stack(video[::16]), axis=0).astype(np.uint8)
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
+    video, background = _video(path)
     x, y, w, h = roi
     previous = np.zeros(background.shape[:2], bool)
     previous[y:y + h, x:x + w] = True
@@ -105,9 +137,7 @@ def reference(path: Path, roi, start: int, frames: int) -> Reference:
     seen = velocity = None                 # (frame, centroid) last seen alone, and px per frame
     height = h
     for k, image in enumerate(video[start:start + frames]):
-        changed = (cv2.absdiff(image, background).max(axis=2) > 30).astype(np.uint8)
-        changed = cv2.morphologyEx(cv2.morphologyEx(changed, cv2.MORPH_OPEN, kernel), cv2.MORPH_CLOSE, kernel)
-        n, labels, stats, centroids = cv2.connectedComponentsWithStats(changed)
+        n, labels, stats, centroids = cv2.connectedComponentsWithStats(_foreground(image, background))
         model = np.mean(colours[:3], axis=0) if colours else None
 
         def distance(i):
@@ -224,38 +254,46 @@ def bench_real(quick: bool) -> list[Row]:
     except Skip as exc:
         return [Row("real", "vtest.avi", "silpose", "-", note=f"skipped: {exc}")]
     frames = 10 if quick else FRAMES
-    rows, everything = [], {"ious": [], "on": [], "alone": [], "ms": [], "else": []}
-    for roi, start in SUBJECTS[:1] if quick else SUBJECTS:
-        with tempfile.TemporaryDirectory() as tmp:
-            out = Path(tmp) / "real.mcap"
-            summary = track(str(path), out, start=start, frames=frames, roi=roi, progress=False,
-                            images=False)   # the CLI's defaults: what a user with a --roi gets
-            result = judge(path, out, roi=roi, start=start, frames=frames)
-        seen = [s != "unseen" for s in result["states"]]
-        ious = [v for v in result["ious"] if v is not None]
-        on = [v for v in result["on_person"] if v is not None]
-        alone = [v for v, s in zip(result["ious"], result["states"]) if s == "alone"]
-        tracked = summary.frame_ms[1:] or summary.frame_ms
-        for key, values in (("ious", ious), ("on", on), ("alone", alone), ("ms", tracked),
-                            ("else", result["on_someone_else"])):
-            everything[key] += values
-        accuracy = {"mean_iou": round(statistics.mean(ious), 3), "min_iou": round(min(ious), 3),
-                    "mean_iou_alone": round(statistics.mean(alone), 3) if alone else None,
-                    "merged_frames": result["states"].count("merged"), "unseen_frames": seen.count(False),
-                    "on_person": f"{sum(on)}/{len(on)}", "on_someone_else": sum(result["on_someone_else"]),
-                    "fps": round(1e3 * len(tracked) / sum(tracked), 2), "fps_run": round(summary.fps, 3),
-                    "failures": summary.failures}
-        rows.append(Row("real", f"vtest.avi from frame {start} (tracked)", "silpose",
-                        f"{frames} frames 768x576", median_ms=statistics.median(tracked),
-                        min_ms=min(tracked), max_ms=max(tracked), repeats=len(tracked), accuracy=accuracy,
-                        note=f"roi {roi}; IoU where the person is seen, against an own median background "
-                             "+ the person's blob"))
-    ms = everything["ms"]
-    rows.append(Row("real", "vtest.avi, every subject", "silpose", f"{len(ms)} tracked frames 768x576",
-                    median_ms=statistics.median(ms), min_ms=min(ms), max_ms=max(ms), repeats=len(ms),
-                    accuracy={"mean_iou": round(statistics.mean(everything["ious"]), 3),
-                              "mean_iou_alone": round(statistics.mean(everything["alone"]), 3),
-                              "on_person": f"{sum(everything['on'])}/{len(everything['on'])}",
-                              "on_someone_else": sum(everything["else"]),
-                              "fps": round(1e3 * len(ms) / sum(ms), 2)}))
+    groups = {"chosen": SUBJECTS[:1] if quick else SUBJECTS, "hold-out": [] if quick else hold_out_subjects(path)}
+    rows = []
+    for group, subjects in groups.items():
+        everything = {"ious": [], "on": [], "alone": [], "ms": [], "else": []}
+        for roi, start in subjects:
+            with tempfile.TemporaryDirectory() as tmp:
+                out = Path(tmp) / "real.mcap"
+                summary = track(str(path), out, start=start, frames=frames, roi=roi, progress=False,
+                                images=False)   # the CLI's defaults: what a user with a --roi gets
+                result = judge(path, out, roi=roi, start=start, frames=frames)
+            rows.append(_row(group, roi, start, frames, summary, result, everything))
+        if subjects:
+            ms = everything["ms"]
+            rows.append(Row("real", f"vtest.avi, every {group} subject", "silpose", f"{len(ms)} tracked frames 768x576",
+                            median_ms=statistics.median(ms), min_ms=min(ms), max_ms=max(ms), repeats=len(ms),
+                            accuracy={"mean_iou": round(statistics.mean(everything["ious"]), 3),
+                                      "mean_iou_alone": round(statistics.mean(everything["alone"]), 3),
+                                      "on_person": f"{sum(everything['on'])}/{len(everything['on'])}",
+                                      "on_someone_else": sum(everything["else"]),
+                                      "fps": round(1e3 * len(ms) / sum(ms), 2)}))
     return rows
+
+
+def _row(group: str, roi, start: int, frames: int, summary, result: dict, everything: dict) -> Row:
+    """One subject's row of the suite; its figures are added to ``everything``."""
+    seen = [s != "unseen" for s in result["states"]]
+    ious = [v for v in result["ious"] if v is not None]
+    on = [v for v in result["on_person"] if v is not None]
+    alone = [v for v, s in zip(result["ious"], result["states"]) if s == "alone"]
+    tracked = summary.frame_ms[1:] or summary.frame_ms
+    for key, values in (("ious", ious), ("on", on), ("alone", alone), ("ms", tracked),
+                        ("else", result["on_someone_else"])):
+        everything[key] += values
+    accuracy = {"mean_iou": round(statistics.mean(ious), 3), "min_iou": round(min(ious), 3),
+                "mean_iou_alone": round(statistics.mean(alone), 3) if alone else None,
+                "merged_frames": result["states"].count("merged"), "unseen_frames": seen.count(False),
+                "on_person": f"{sum(on)}/{len(on)}", "on_someone_else": sum(result["on_someone_else"]),
+                "fps": round(1e3 * len(tracked) / sum(tracked), 2), "fps_run": round(summary.fps, 3),
+                "failures": summary.failures}
+    return Row("real", f"vtest.avi from frame {start} ({group})", "silpose", f"{frames} frames 768x576",
+               median_ms=statistics.median(tracked), min_ms=min(tracked), max_ms=max(tracked),
+               repeats=len(tracked), accuracy=accuracy,
+               note=f"roi {roi}; IoU where the person is seen, against an own median background + the person's blob")
