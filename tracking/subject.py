@@ -306,10 +306,13 @@ class SubjectTracker:
     def _alone(self, stats, ids) -> float:
         """The area one person would have at the height of components ``ids`` together (nearer the
         camera, taller and bigger); the height of the main piece alone would leave out a head split
-        off it, and a blob with its head would look like two people."""
+        off it, and a blob with its head would look like two people. The height counts up to 1.1 ×
+        (and down to 0.9 ×) the usual one: a person's grows slowly, while two alike people, one
+        nearer and lower in the image, make a blob 1.2–1.3 × as tall that would pass for one person
+        (vtest from frame 600, where a range of 0.7–1.4 let the pair teach the subject their size)."""
         top = stats[ids, cv2.CC_STAT_TOP].min()
         height = (stats[ids, cv2.CC_STAT_TOP] + stats[ids, cv2.CC_STAT_HEIGHT]).max() - top
-        return self._area() * float(np.clip(height / self._height(), 0.7, 1.4)) ** 2
+        return self._area() * float(np.clip(height / self._height(), 0.9, 1.1)) ** 2
 
     def _height(self) -> float:
         """The subject's typical height in pixels (median of its last frames alone)."""

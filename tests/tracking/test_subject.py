@@ -184,3 +184,25 @@ def test_a_head_split_off_by_a_collar_is_the_subjects():
     # within a pixel only, the gap is too wide: what this checks is the gap rule
     narrow = SubjectTracker(SubjectConfig(min_area=20, fragment_gap=0.02))
     assert not narrow.choose(img.any(axis=2), img, roi=roi)[0][7:19].any()
+
+
+def test_two_alike_people_one_nearer_and_overlapping_are_a_merge():
+    """vtest, frame 600 on: two men in dark clothes walk side by side, the nearer one lower in the
+    image. Their blob is 1.24 × one man's height; taken for one man nearer the camera (the area one
+    person has at that height), it passed for him alone, the subject's size was learned from it, and
+    when they split both were kept. A person's height grows slowly, so one frame's blob counts at most
+    1.1 × the usual height: this blob is a merge."""
+    def image(x0, other=False):
+        img = np.zeros((100, 120, 3), np.uint8)
+        img[20:70, x0:x0 + 12] = (60, 60, 70)
+        if other:
+            img[32:82, x0 + 8:x0 + 20] = (60, 60, 70)
+        return img
+    tracker = SubjectTracker(SubjectConfig(min_area=50))
+    first = image(30)
+    tracker.choose(first.any(axis=2), first, roi=(25, 15, 22, 60))
+    for k in range(1, 7):
+        img = image(30 + k)
+        assert tracker.choose(img.any(axis=2), img)[1].state == "tracking"
+    both = image(37, other=True)
+    assert tracker.choose(both.any(axis=2), both)[1].state == "merged"
