@@ -124,9 +124,9 @@ def reference(path: Path, roi, start: int, frames: int) -> Reference:
     :data:`MERGED` × the person's usual area holds others too: it is the reference while it lasts
     (flagged ``merged``). One of a person's size there but of another's colours (its RGB histogram
     over :data:`SOMEONE_ELSE` from the mean of the first three frames') is someone in front of the
-    person, who is hidden (``unseen``). When a merge splits, or once the person was unseen, the person is the blob of a
-    person's size and colours nearest to where the last motion seen alone puts them (within their
-    height and the motion since).
+    person, who is hidden (``unseen``). When a merge splits, or once the person was unseen, the
+    person is the blob of a person's size and colours nearest to where the last motion seen alone
+    puts them (within their height and the motion since).
     """
     video, background = _video(path)
     x, y, w, h = roi
