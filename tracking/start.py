@@ -45,13 +45,14 @@ def standing_poses(model: BodyModel, camera, mask, rest=None, *, headings_deg,
     cameras = list(camera) if isinstance(camera, (list, tuple)) else [camera]
     masks = list(mask) if isinstance(mask, (list, tuple)) else [mask]
     if len(cameras) > 1:
+        pixels = [np.nonzero(m)[::-1] for m in masks]                    # (xs, ys) of each view
         feet = nearest_to_rays([c.center for c in cameras],
-                               [_ray(c, *np.nonzero(m)[::-1]) for c, m in zip(cameras, masks)])
+                               [_ray(c, xs.mean(), ys.mean()) for c, (xs, ys) in zip(cameras, pixels)])
     else:
         camera, mask = cameras[0], masks[0]
         height = float(np.ptp(model.mesh(rest).vertices[:, 1]))
         ys, xs = np.nonzero(mask)
-        ray = _ray(camera, np.array([0.5 * (xs.min() + xs.max())]), np.array([float(ys.max())]))
+        ray = _ray(camera, 0.5 * (xs.min() + xs.max()), float(ys.max()))
         depth = camera.fy * height / max(ys.max() - ys.min() + 1, 1)   # camera-frame z of the feet
         feet = camera.center + (-camera.center[1] / ray[1] if ray[1] < 0 else depth) * ray
     base = model.pose(rest, root_tx=feet[0], root_tz=feet[2])
@@ -71,10 +72,8 @@ def standing_poses(model: BodyModel, camera, mask, rest=None, *, headings_deg,
     return out
 
 
-def _ray(camera: Camera, us: np.ndarray, vs: np.ndarray) -> np.ndarray:
-    """The world direction of the ray through the mean of pixels ``(us, vs)``, unnormalised (the
-    camera frame's z is 1)."""
-    u, v = float(np.mean(us)), float(np.mean(vs))
+def _ray(camera: Camera, u: float, v: float) -> np.ndarray:
+    """The world direction of the ray through pixel ``(u, v)``, unnormalised (camera-frame z 1)."""
     return camera.R.T @ np.array([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy, 1.0])
 
 

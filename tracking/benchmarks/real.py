@@ -23,6 +23,7 @@ own per-frame time (:attr:`Summary.frame_ms`).
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import statistics
@@ -78,16 +79,32 @@ def _colours(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return cv2.normalize(hist, hist, 1, 0, cv2.NORM_L1)
 
 
-def _video(path: Path) -> tuple[list, np.ndarray]:
-    """Every frame of the video, and the median of every 16th: the judge's background."""
+@functools.lru_cache(maxsize=2)
+def _background(path: str, mtime: float) -> np.ndarray:
+    """The judge's background: the median of every 16th frame of the whole video (decoded once per
+    file and version, shared by every subject judged in it)."""
+    cap = cv2.VideoCapture(path)
+    samples, k = [], 0
+    while cap.grab():
+        if k % 16 == 0:
+            samples.append(cap.retrieve()[1])
+        k += 1
+    return np.median(np.stack(samples), axis=0).astype(np.uint8)
+
+
+def _frames(path: Path, start: int, count: int):
+    """Frames ``start`` to ``start + count`` of the video (those before are skipped undecoded),
+    with the judge's background."""
     cap = cv2.VideoCapture(str(path))
-    video = []
-    while True:
+    for _ in range(start):
+        cap.grab()
+    frames = []
+    while len(frames) < count:
         ok, image = cap.read()
         if not ok:
             break
-        video.append(image)
-    return video, np.median(np.stack(video[::16]), axis=0).astype(np.uint8)
+        frames.append(image)
+    return frames, _background(str(path), os.path.getmtime(path))
 
 
 def _foreground(image: np.ndarray, background: np.ndarray) -> np.ndarray:
@@ -102,10 +119,12 @@ def hold_out_subjects(path: Path, starts=HOLD_OUT_STARTS) -> list[tuple]:
     here picked or tuned on: the biggest blob of the judge's foreground of 800–4,000 px that is at
     least 1.8 times as tall as wide and 10 px clear of the image's edges (starts without one are
     left out). The rule can pick two people in one blob; it is what a user's box might be too."""
-    video, background = _video(path)
     out = []
     for start in starts:
-        n, _, stats, _ = cv2.connectedComponentsWithStats(_foreground(video[start], background))
+        first, background = _frames(path, start, 1)
+        if not first:
+            continue
+        n, _, stats, _ = cv2.connectedComponentsWithStats(_foreground(first[0], background))
         h, w = background.shape[:2]
         shaped = [i for i in range(1, n) if 800 <= stats[i, 4] <= 4000 and stats[i, 3] >= 1.8 * stats[i, 2]
                   and stats[i, 0] > 10 and stats[i, 1] > 10 and stats[i, 0] + stats[i, 2] < w - 10
@@ -128,7 +147,7 @@ def reference(path: Path, roi, start: int, frames: int) -> Reference:
     person is the blob of a person's size and colours nearest to where the last motion seen alone
     puts them (within their height and the motion since).
     """
-    video, background = _video(path)
+    video, background = _frames(path, start, frames)
     x, y, w, h = roi
     previous = np.zeros(background.shape[:2], bool)
     previous[y:y + h, x:x + w] = True
@@ -136,7 +155,7 @@ def reference(path: Path, roi, start: int, frames: int) -> Reference:
     colours, areas = [], []
     seen = velocity = None                 # (frame, centroid) last seen alone, and px per frame
     height = h
-    for k, image in enumerate(video[start:start + frames]):
+    for k, image in enumerate(video):
         n, labels, stats, centroids = cv2.connectedComponentsWithStats(_foreground(image, background))
         model = np.mean(colours[:3], axis=0) if colours else None
 
