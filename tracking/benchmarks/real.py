@@ -143,9 +143,10 @@ def reference(path: Path, roi, start: int, frames: int) -> Reference:
     :data:`MERGED` × the person's usual area holds others too: it is the reference while it lasts
     (flagged ``merged``). One of a person's size there but of another's colours (its RGB histogram
     over :data:`SOMEONE_ELSE` from the mean of the first three frames') is someone in front of the
-    person, who is hidden (``unseen``). When a merge splits, or once the person was unseen, the
-    person is the blob of a person's size and colours nearest to where the last motion seen alone
-    puts them (within their height and the motion since).
+    person, who is hidden (``unseen``). When a merge splits (into pieces, or down to one person's
+    size), the person is the piece of a person's size and colours nearest to where the last motion
+    seen alone puts them (within their height and the motion since); with none, a merge that goes
+    on in the biggest piece goes on. Once unseen, they are found again the same way among all blobs.
     """
     video, background = _frames(path, start, frames)
     x, y, w, h = roi
@@ -164,22 +165,26 @@ def reference(path: Path, roi, start: int, frames: int) -> Reference:
                                                               cv2.HISTCMP_BHATTACHARYYA)
 
         typical = float(np.median(areas[:5])) if areas else None
-        best = 0
+        best, pieces = 0, 0
         if previous.any():
             votes = np.bincount(labels[cv2.dilate(previous.view(np.uint8), np.ones((9, 9), np.uint8)) > 0],
                                 minlength=n)
             votes[0] = 0
-            best = int(np.argmax(votes)) if votes.max() else 0
+            best, pieces = (int(np.argmax(votes)) if votes.max() else 0), int(np.count_nonzero(votes))
             if best and typical and stats[best, 4] <= MERGED * typical and distance(best) > SOMEONE_ELSE:
                 best = 0                   # one person, someone else, in the person's place: hidden behind them
-        split = out.states and out.states[-1] == "merged" and best and stats[best, 4] <= MERGED * typical
+        crowd = bool(best) and typical is not None and stats[best, 4] > MERGED * typical
+        # the merge split: into a blob of one person's size, or into pieces (the others may still be one blob)
+        split = out.states and out.states[-1] == "merged" and best and (not crowd or pieces > 1)
         if seen is not None and (not best or split):
-            # unseen or the merge split: the blob of a person's size and colours nearest to where they should be
+            # the blob of a person's size and colours nearest to where they should be (out of a merge:
+            # one of its pieces); else, if the merge goes on in the biggest piece, that piece; else unseen
             guess = seen[1] + velocity * (k - seen[0])
             reach = height + np.linalg.norm(velocity) * (k - seen[0])
             sized = [i for i in range(1, n) if 0.5 * typical <= stats[i, 4] <= MERGED * typical
-                     and np.linalg.norm(centroids[i] - guess) <= reach and distance(i) <= SOMEONE_ELSE]
-            best = min(sized, key=lambda i: np.linalg.norm(centroids[i] - guess)) if sized else 0
+                     and (not split or votes[i]) and np.linalg.norm(centroids[i] - guess) <= reach
+                     and distance(i) <= SOMEONE_ELSE]
+            best = min(sized, key=lambda i: np.linalg.norm(centroids[i] - guess)) if sized else best if crowd else 0
         blob = labels == best if best else np.zeros(labels.shape, bool)
         state = "unseen" if not best else "merged" if typical and blob.sum() > MERGED * typical else "alone"
         if state == "alone":
