@@ -25,7 +25,8 @@ States, logged by the tracker with every frame:
 ``lost``      no blob passes the gates: nothing is fitted (never another
               person silently);
 ``reacquired`` after ``lost``, a blob with the subject's colours and size, within
-              reach of where its last motion puts it.
+              reach of where its last motion puts it, and wholly in the image (a person
+              coming in at the edge shows a part, whose colours say little of who it is).
 """
 
 from __future__ import annotations
@@ -222,7 +223,8 @@ class SubjectTracker:
         reach = self._height() * (cfg.reacquire_reach + cfg.reacquire_speed * self._lost_frames)
         scored = []
         for k in ids:
-            if not lo <= stats[k, cv2.CC_STAT_AREA] <= hi or np.linalg.norm(centroids[k] - guess) > reach:
+            if not lo <= stats[k, cv2.CC_STAT_AREA] <= hi or np.linalg.norm(centroids[k] - guess) > reach \
+                    or _at_border(stats[k], labels.shape):
                 continue
             blob = labels == k
             scored.append((self.appearance.distance(image, blob), k, blob))
@@ -344,6 +346,23 @@ def _within(blob: np.ndarray, labels: np.ndarray, stats: np.ndarray, k: int, gap
     out[np.unique(labels[grown])] = True
     out[[0, k]] = False
     return out
+
+
+def _at_border(stat: np.ndarray, shape: tuple) -> bool:
+    """Whether a component (its ``connectedComponentsWithStats`` row) touches the image's edge.
+
+    A person walking out of view leaves at an edge and someone else may come in there: the
+    part of them that shows has few of their colours (vtest from frame 180: the subject left
+    on the right, and 8 frames later a man in a black coat, cut by the edge, was taken back
+    for the man in a black jacket).
+
+    Examples
+    --------
+    >>> _at_border(np.array([0, 5, 4, 10, 40]), (20, 20)), _at_border(np.array([3, 5, 4, 10, 40]), (20, 20))
+    (True, False)
+    """
+    x, y, w, h = (int(v) for v in stat[:4])
+    return x == 0 or y == 0 or x + w >= shape[1] or y + h >= shape[0]
 
 
 def _grown(mask: np.ndarray, radius: int) -> np.ndarray:
