@@ -180,6 +180,18 @@ def test_a_dropped_chunk_costs_its_own_frames_and_says_which(k):
         assert reader.missing == []
 
 
+def test_damage_after_the_last_chunk_leaves_the_summary_copies_of_the_channels():
+    """Hypothesis found it: a flipped byte in the data section's end (after the last chunk, where
+    no chunk follows to resynchronise on) and one in the chunk defining /fit lost every frame, as
+    the summary section's copy of the definition was only reached by walking."""
+    data, chunks, summary_start = good()
+    damaged = bytearray(data)
+    damaged[summary_start - 13] ^= 0x01                       # the data end record's opcode
+    damaged[defining(chunks).start + 29] ^= 0x02             # in the defining chunk's header
+    reader = check(bytes(damaged), {f for c in chunks if c != defining(chunks) for f in c.fits})
+    assert reader.problem and reader.missing == [defining(chunks).fits[0:1] + defining(chunks).fits[-1:]]
+
+
 # ----------------------------------------------------------------------------- 4. one bad chunk
 def test_4_five_flipped_bytes_in_the_first_frame_chunk_cost_its_frames_only(tmp_path, capsys):
     data, chunks, _ = good()

@@ -223,14 +223,15 @@ def _first_index(config: bytes) -> int | None:
 
 
 def _definitions(buf) -> dict:
-    """The schemas and channels outside any chunk (the summary section's copies), and
-    whether the file has chunks at all; one fast pass that opens no chunk."""
+    """The schemas and channels outside any chunk (the summary section's copies, also read
+    where the footer points, should the walk not reach them), and whether the file has chunks
+    at all; one fast pass that opens no chunk."""
     from mcap.records import Channel, Schema
 
-    from .scan import CHUNK, Record, scan
+    from .scan import CHUNK, Record, scan, summary
 
     out: dict = {"schemas": {}, "channels": {}, "chunked": False}
-    for item in scan(buf, open_chunks=False):
+    for item in [*scan(buf, open_chunks=False), *summary(buf)]:
         if isinstance(item, Record):
             out["chunked"] |= item.opcode == CHUNK
             for rec in item.records:

@@ -26,7 +26,7 @@ import struct
 from dataclasses import dataclass
 from typing import Iterator
 
-__all__ = ["CHUNK", "FOOTER", "MAGIC", "Damage", "Record", "scan"]
+__all__ = ["CHUNK", "FOOTER", "MAGIC", "Damage", "Record", "scan", "summary"]
 
 MAGIC = b"\x89MCAP0\r\n"
 FOOTER, CHUNK = 0x02, 0x06
@@ -201,3 +201,34 @@ def scan(buf, *, open_chunks: bool = True) -> Iterator[Record | Damage]:
         if rec.opcode == FOOTER:
             return  # then only the closing magic
         pos = rec.end
+
+
+def summary(buf) -> list[Record]:
+    """The records of the summary section where the file's footer says it starts, up to the
+    first that does not read (none without a whole footer).
+
+    :func:`scan` reaches the summary section only by walking the data section: damage after
+    the last whole chunk (in its message indexes or the data section's end) leaves nothing to
+    resynchronise on, and the channel definitions copied there would be lost with it.
+
+    Examples
+    --------
+    >>> summary(MAGIC + b"\\x0f" + bytes(12) + MAGIC)    # a data end but no footer
+    []
+    """
+    foot = len(buf) - len(MAGIC) - 29                 # opcode, length 20, summary start, offsets, CRC
+    if foot < len(MAGIC) or bytes(buf[len(buf) - len(MAGIC):]) != MAGIC:
+        return []
+    opcode, length = _HEAD.unpack_from(buf, foot)
+    (start,) = struct.unpack_from("<Q", buf, foot + 9)
+    if opcode != FOOTER or length != 20 or not len(MAGIC) <= start < foot:
+        return []
+    out, pos = [], start
+    while pos < foot:
+        try:
+            rec = _record(buf, pos, foot, open_chunks=False)
+        except _Bad:
+            break
+        out.append(rec)
+        pos = rec.end
+    return out
