@@ -25,8 +25,9 @@ States, logged by the tracker with every frame:
 ``lost``      no blob passes the gates: nothing is fitted (never another
               person silently);
 ``reacquired`` after ``lost``, a blob with the subject's colours and size, within
-              reach of where its last motion puts it, and wholly in the image (a person
-              coming in at the edge shows a part, whose colours say little of who it is).
+              reach of where its last motion puts it, and cut by no edge of the image that
+              the subject was not (a person coming in at an edge shows a part, whose
+              colours say little of who it is).
 """
 
 from __future__ import annotations
@@ -111,6 +112,7 @@ class SubjectTracker:
         self._motion = np.zeros(2)
         self._lost_frames = 0             # frames since the loss
         self._sizes = deque(maxlen=10)    # (height, area) of the last frames alone
+        self._cut = deque(maxlen=10)      # the image's edges its blob touched in those frames
         self._distances = deque(maxlen=10)  # colour distances of the last blobs kept alone
         self._others = False              # whether anyone else was ever in view (someone to switch to)
 
@@ -221,10 +223,12 @@ class SubjectTracker:
         # people do not jump: the subject is within reach of where its last motion puts it
         guess = self._last[1] + self._motion * self._lost_frames
         reach = self._height() * (cfg.reacquire_reach + cfg.reacquire_speed * self._lost_frames)
+        # the edges the subject is cut by as a rule (a close shot's feet), not just as it left
+        cut = {e for e in _EDGES if sum(e in c for c in self._cut) >= 0.8 * len(self._cut)}
         scored = []
         for k in ids:
             if not lo <= stats[k, cv2.CC_STAT_AREA] <= hi or np.linalg.norm(centroids[k] - guess) > reach \
-                    or _at_border(stats[k], labels.shape):
+                    or _edges(stats[k, :4], labels.shape) - cut:
                 continue
             blob = labels == k
             scored.append((self.appearance.distance(image, blob), k, blob))
@@ -292,6 +296,8 @@ class SubjectTracker:
         if update:
             self.appearance.update(image, blob if colours is None or not colours.any() else colours)
             self._sizes.append(self._last[2:])
+            self._cut.append(_edges((xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1),
+                                    blob.shape))
 
     def _colour_limit(self, limit: float) -> float:
         """``limit``, or ``colour_ratio`` × the subject's usual colour distance when that is lower and
@@ -348,21 +354,28 @@ def _within(blob: np.ndarray, labels: np.ndarray, stats: np.ndarray, k: int, gap
     return out
 
 
-def _at_border(stat: np.ndarray, shape: tuple) -> bool:
-    """Whether a component (its ``connectedComponentsWithStats`` row) touches the image's edge.
+def _edges(box, shape: tuple) -> set:
+    """The image's edges (``"left"``, ``"top"``, ``"right"``, ``"bottom"``) that a box
+    ``(x, y, w, h)`` touches.
 
-    A person walking out of view leaves at an edge and someone else may come in there: the
-    part of them that shows has few of their colours (vtest from frame 180: the subject left
-    on the right, and 8 frames later a man in a black coat, cut by the edge, was taken back
-    for the man in a black jacket).
+    A lost subject is taken back only from a blob cut by no edge that its own blob was not cut by
+    in 8 of its last 10 frames alone: a person walking out of view leaves at an edge and someone
+    else may come in there, and the part that shows has few of their colours (vtest from frame
+    180: the subject left on the right, and 8 frames later a man in a black coat, cut by the edge,
+    was taken back for the man in a black jacket). A person cut by the same edge all along (a
+    close shot, the feet out of view) can still be taken back.
 
     Examples
     --------
-    >>> _at_border(np.array([0, 5, 4, 10, 40]), (20, 20)), _at_border(np.array([3, 5, 4, 10, 40]), (20, 20))
-    (True, False)
+    >>> sorted(_edges((0, 5, 4, 15), (20, 20))), _edges((3, 5, 4, 10), (20, 20))
+    (['bottom', 'left'], set())
     """
-    x, y, w, h = (int(v) for v in stat[:4])
-    return x == 0 or y == 0 or x + w >= shape[1] or y + h >= shape[0]
+    x, y, w, h = (int(v) for v in box)
+    return {edge for edge, touches in zip(_EDGES, (x <= 0, y <= 0, x + w >= shape[1], y + h >= shape[0]))
+            if touches}
+
+
+_EDGES = ("left", "top", "right", "bottom")
 
 
 def _grown(mask: np.ndarray, radius: int) -> np.ndarray:

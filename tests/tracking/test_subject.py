@@ -208,19 +208,32 @@ def test_two_alike_people_one_nearer_and_overlapping_are_a_merge():
     assert tracker.choose(both.any(axis=2), both)[1].state == "merged"
 
 
+def _lost_then(rows, *frames):
+    """A red subject at ``rows`` (x 40-50), lost for a frame, then the states of ``frames``
+    (column ranges of the same colours at the same rows)."""
+    img = np.zeros((60, 60, 3), np.uint8)
+    img[rows, 40:50] = (0, 0, 200)
+    follow = SubjectTracker(SubjectConfig(min_area=50))
+    follow.choose(img.any(axis=2), img, roi=(35, 0, 20, 60))
+    gone = np.zeros_like(img)
+    assert follow.choose(gone.any(axis=2), gone)[1].state == "lost"
+    states = []
+    for x0, x1 in frames:
+        frame = np.zeros_like(img)
+        frame[rows, x0:x1] = (0, 0, 200)
+        mask, state = follow.choose(frame.any(axis=2), frame)
+        states.append(state.state)
+        assert mask.any() == (state.state == "reacquired")
+    return states
+
+
 def test_a_blob_cut_by_the_image_edge_is_not_taken_back_until_wholly_in_view():
     """A lost subject is reacquired from a blob of its colours only once the blob is clear of the
     image's edges: a part of someone coming in there says little of who they are."""
-    img = np.zeros((60, 60, 3), np.uint8)
-    img[10:50, 40:50] = (0, 0, 200)
-    follow = SubjectTracker(SubjectConfig(min_area=50))
-    follow.choose(img.any(axis=2), img, roi=(35, 5, 20, 50))
-    gone = np.zeros_like(img)
-    assert follow.choose(gone.any(axis=2), gone)[1].state == "lost"
-    edge = np.zeros_like(img)
-    edge[10:50, 52:60] = (0, 0, 200)                                      # the same colours, cut by the edge
-    mask, state = follow.choose(edge.any(axis=2), edge)
-    assert state.state == "lost" and not mask.any()
-    inside = np.zeros_like(img)
-    inside[10:50, 46:56] = (0, 0, 200)
-    assert follow.choose(inside.any(axis=2), inside)[1].state == "reacquired"
+    assert _lost_then(slice(10, 50), (52, 60), (46, 56)) == ["lost", "reacquired"]
+
+
+def test_a_subject_always_cut_by_an_edge_is_still_taken_back():
+    """Feet out of view all along (the bottom edge): a blob cut there is no reason to doubt it."""
+    assert _lost_then(slice(20, 60), (46, 56)) == ["reacquired"]
+    assert _lost_then(slice(20, 60), (52, 60)) == ["lost"]         # the right edge, which it was not cut by
