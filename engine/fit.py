@@ -141,9 +141,10 @@ def fit_batch(model: BodyModel, camera, silhouette, inits, terms=("area", "attra
               gtol: float = 1e-6, ptol: float = PTOL, callback=None) -> list[FitResult]:
     """:func:`fit_frame` from B starts ``inits`` (B, P) at once: B fits stepped together.
 
-    Every step evaluates the trial poses of all running fits in one batch (one
-    kernel launch per stage and view: placement and projection, B z-buffers,
-    visibility, field sampling, the per-part sums) and solves their damped
+    Every step evaluates the trial poses of all running fits, in every view, in one
+    batch (one kernel launch per stage for all the views of one image size:
+    placement and projection, the z-buffers, visibility, the per-part sums;
+    field sampling and the nearest nodes once per view) and solves their damped
     systems together. Each fit keeps its own λ, bounds and stopping
     (:func:`optimizer.minimize_batch`); one that stops leaves the batch. Each
     result is what :func:`fit_frame` gives from that start. The parameters
@@ -226,6 +227,11 @@ class _Energy:
     def __init__(self, model: BodyModel, observations, options: dict, cols, starts, priors: dict):
         self.model, self.observations, self.options, self.cols = model, observations, options, cols
         self.starts, self.priors = starts, priors
+        #: the views evaluated together (:func:`likelihood.view_models`): those of one image size and near plane
+        kinds: dict = {}
+        for v, o in enumerate(observations):
+            kinds.setdefault((o.camera.shape, o.camera.near), []).append(v)
+        self.groups = list(kinds.values())
 
     def full(self, xe, member: int) -> np.ndarray:
         x = self.starts[member].copy()
@@ -236,14 +242,20 @@ class _Energy:
         model, cols, priors = self.model, self.cols, self.priors
         xs = [self.full(xe, m) for xe, m in zip(xes, members)]
         kins = [model.kinematics(x) for x in xs]
-        contributions = [[] for _ in xs]
-        points, rasters = [[] for _ in xs], [[] for _ in xs]
-        for obs in self.observations:
-            views = lk.view_models(model, xs, obs.camera, cols, kins)
-            for b, (view, terms) in enumerate(zip(views, lk.evaluate_batch(views, obs, self.options))):
-                contributions[b] += terms.items()
-                points[b].append(np.where(view.projection.in_front[:, None], view.projection.xy, 0.0))
-                rasters[b].append(view.raster)
+        seen = [{} for _ in xs]        # per pose: view → (its terms, image points in front, raster)
+        for group in self.groups:      # the views of one image size and near plane: one batch
+            observations = [self.observations[v] for v in group for _ in xs]
+            cameras = observations[0].camera if len(group) == 1 else [o.camera for o in observations]
+            views = lk.view_models(model, [x for _ in group for x in xs], cameras, cols,
+                                   [k for _ in group for k in kins])
+            for i, (view, terms) in enumerate(zip(views, lk.evaluate_batch(views, observations, self.options))):
+                v, b = group[i // len(xs)], i % len(xs)
+                seen[b][v] = (terms, np.where(view.projection.in_front[:, None], view.projection.xy, 0.0),
+                              view.raster)
+        # in the views' order, whatever their batches
+        contributions = [[t for v in sorted(s) for t in s[v][0].items()] for s in seen]
+        points = [[s[v][1] for v in sorted(s)] for s in seen]
+        rasters = [[s[v][2] for v in sorted(s)] for s in seen]
         if priors["penetration"]:
             for b, term in enumerate(non_penetrations(model, xs, kins, cols)):
                 contributions[b].append(("penetration", term))

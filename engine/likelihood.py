@@ -12,8 +12,9 @@ and returns its energy with the gradient and (Gauss–Newton) Hessian over the
 estimated parameters. Each term is scaled by ``1/(2σ²)`` with its own σ.
 :func:`evaluate` computes several terms at once, with one kernel launch for
 all the sums they need through the node Jacobians; :func:`evaluate_batch`
-does so for the views of B poses (:func:`view_models`: one launch per stage
-for all of them; the fields sampled at every pose's nodes in one launch).
+does so for the views of B poses, or of B poses in several cameras
+(:func:`view_models`: one launch per stage for all of them; each camera's
+fields sampled at the nodes of every pose it sees in one launch).
 
 How a term is written
 ---------------------
@@ -194,57 +195,66 @@ class ModelView:
         return self.projection.jacobian
 
     def sample(self, field: Field, hessian: bool = False):
-        """``field`` at the nodes in front of the camera where it is not zero (sampled for the whole batch
-        at once): ``(nodes, value, grad, hess)``, ``hess`` None unless asked."""
-        return self.batch.sample(field, hessian)[self.member]
+        """``field`` at the nodes in front of the camera where it is not zero (sampled for every member
+        of the batch seen by this camera at once): ``(nodes, value, grad, hess)``, ``hess`` None unless asked."""
+        return self.batch.sample(field, hessian, self.member)[self.member]
 
     def nearest(self, pixels, max_pixels: int):
         """The image ``pixels`` (M, 2) the model does not cover, at most about ``max_pixels`` of them
-        (every ``stride``-th), and the node in front of the camera nearest each (for the whole batch
-        at once): ``(nodes, missed, stride)``."""
-        return self.batch.nearest(pixels, max_pixels)[self.member]
+        (every ``stride``-th), and the node in front of the camera nearest each (for every member of
+        the batch seen by this camera at once): ``(nodes, missed, stride)``."""
+        return self.batch.nearest(pixels, max_pixels, self.member)[self.member]
 
 
 class _Batch:
-    """What the terms need of every member of a batch of views, computed for all of them at
-    the first member's request: fields sampled at the in-front nodes (one launch per field), the
-    nodes nearest the pixels the model misses (one launch)."""
+    """What the terms need of every member of a batch of views, computed at the first member's
+    request for all the members seen by the same camera (which share its silhouette's fields):
+    fields sampled at the in-front nodes (one launch per field), the nodes nearest the pixels the
+    model misses (one launch per camera)."""
 
-    def __init__(self, xy, front, rasters):
+    def __init__(self, xy, front, rasters, cameras):
         self.xy, self.front, self.rasters = xy, front, rasters   # (B, N, 2) image points, (B, N) in front
+        self.camera = cameras                                    # (B,) which camera sees each member
         self._done = {}
 
-    def sample(self, field: Field, hessian: bool):
-        """Per member ``(nodes, value, grad, hess)``: the in-front nodes where ``field`` is not zero (for D,
-        those outside the silhouette; the others add nothing to a term), and the samples there."""
-        key = ("sample", id(field), hessian)
+    def _members(self, member: int) -> np.ndarray:
+        return np.flatnonzero(self.camera == self.camera[member])
+
+    def sample(self, field: Field, hessian: bool, member: int):
+        """Per member of ``member``'s camera ``(nodes, value, grad, hess)``: the in-front nodes where ``field``
+        is not zero (for D, those outside the silhouette; the others add nothing to a term), and the
+        samples there (a dict by member)."""
+        key = ("sample", id(field), hessian, self.camera[member])
         if key not in self._done:
-            front, (b, n) = self.front.ravel(), self.front.shape
-            at = np.arange(b * n) if front.all() else np.flatnonzero(front)     # b N + node, ascending
+            members = self._members(member)
+            n = self.front.shape[1]
+            front = self.front[members].ravel()
+            at = np.arange(front.size) if front.all() else np.flatnonzero(front)   # k N + node, ascending
             # np.take: on rows of (M, 2) arrays 4-5x faster than indexing with an array
-            value, grad, hess = field.sample(np.take(self.xy.reshape(-1, 2), at, axis=0), hessian=hessian,
-                                             scratch=True)
+            xy = self.xy[members].reshape(-1, 2) if members.size < len(self.xy) else self.xy.reshape(-1, 2)
+            value, grad, hess = field.sample(np.take(xy, at, axis=0), hessian=hessian, scratch=True)
             keep = np.flatnonzero(value)
             at = at[keep]
-            cut = np.searchsorted(at, n * np.arange(1, b))
+            cut = np.searchsorted(at, n * np.arange(1, members.size))
             nodes = np.split(at, cut)
             value, grad = np.split(value[keep], cut), np.split(np.take(grad, keep, axis=0), cut)
-            hess = np.split(np.take(hess, keep, axis=0), cut) if hessian else [None] * b
-            self._done[key] = (field, [(i - m * n, v, g, h) for m, (i, v, g, h)
-                                       in enumerate(zip(nodes, value, grad, hess))])
+            hess = np.split(np.take(hess, keep, axis=0), cut) if hessian else [None] * members.size
+            self._done[key] = (field, {m: (i - k * n, v, g, h) for k, (m, i, v, g, h)
+                                       in enumerate(zip(members, nodes, value, grad, hess))})
         return self._done[key][1]
 
-    def nearest(self, pixels, max_pixels: int):
-        """Per member ``(nodes, missed, stride)`` of :meth:`ModelView.nearest` (``nodes`` None where no
-        pixel is missed or no node is in front)."""
-        key = ("nearest", id(pixels), max_pixels)
+    def nearest(self, pixels, max_pixels: int, member: int):
+        """Per member of ``member``'s camera ``(nodes, missed, stride)`` of :meth:`ModelView.nearest`
+        (``nodes`` None where no pixel is missed or no node is in front; a dict by member)."""
+        key = ("nearest", id(pixels), max_pixels, self.camera[member])
         if key not in self._done:
-            out, asked = [], []
-            for m, raster in enumerate(self.rasters):
+            out, asked = {}, []
+            for m in self._members(member):
+                raster = self.rasters[m]
                 missed = pixels[~raster.covers(pixels[:, 0], pixels[:, 1])]
                 nodes = np.flatnonzero(self.front[m])
                 stride = max(1, int(np.ceil(len(missed) / max_pixels)))
-                out.append((nodes, missed[::stride], stride))
+                out[m] = (nodes, missed[::stride], stride)
                 if missed.size and nodes.size:
                     asked.append(m)
             answers = nearest_points_batch([np.take(self.xy[m], out[m][0], axis=0) for m in asked],
@@ -252,7 +262,7 @@ class _Batch:
             for m, (index, _) in zip(asked, answers):
                 out[m] = (out[m][0][index], out[m][1], out[m][2])
             answered = set(asked)
-            self._done[key] = (pixels, [o if m in answered else (None, *o[1:]) for m, o in enumerate(out)])
+            self._done[key] = (pixels, {m: o if m in answered else (None, *o[1:]) for m, o in out.items()})
         return self._done[key][1]
 
 
@@ -261,14 +271,25 @@ def view_model(model: BodyModel, params, camera: Camera, columns=None, kinematic
     return view_models(model, [params], camera, columns, None if kinematics is None else [kinematics])[0]
 
 
-def view_models(model: BodyModel, params, camera: Camera, columns=None, kinematics=None) -> list[ModelView]:
-    """:func:`view_model` for B parameter vectors (B, P): one launch per stage for all of them."""
+def view_models(model: BodyModel, params, camera, columns=None, kinematics=None) -> list[ModelView]:
+    """:func:`view_model` for B parameter vectors (B, P): one launch per stage for all of them.
+
+    ``camera`` is one :class:`Camera`, or a list of B, one per member, of one image size and near
+    plane (the views of a scene, each pose once per camera): the members seen by one camera
+    share the sampling of its fields.
+    """
+    cams = list(camera) if isinstance(camera, (list, tuple)) else [camera]
+    first = cams[0]
+    if any(c.shape != first.shape or c.near != first.near for c in cams):
+        raise ValueError("the cameras of one batch must share their image size and near plane")
     projections = project_models(model, params, camera, columns=columns, kinematics=kinematics)
     xy = np.stack([p.xy for p in projections])
     depth = np.stack([p.depth for p in projections])
-    rasters = rasterize_nodes(model, xy, depth, camera)
-    visible = visible_area(rasters, xy, depth, model.triangles, incident=model.incidence, near=camera.near)
-    batch = _Batch(xy, np.stack([p.in_front for p in projections]), rasters)
+    rasters = rasterize_nodes(model, xy, depth, first)
+    visible = visible_area(rasters, xy, depth, model.triangles, incident=model.incidence, near=first.near)
+    index = {id(c): k for k, c in reversed(list(enumerate(cams)))}
+    seen_by = np.array([index[id(c)] for c in cams] if len(cams) > 1 else [0] * len(projections))
+    batch = _Batch(xy, np.stack([p.in_front for p in projections]), rasters, seen_by)
     return [ModelView(p, r, v, model.triangles, batch, b)
             for b, (p, r, v) in enumerate(zip(projections, rasters, visible))]
 
@@ -319,11 +340,15 @@ def evaluate(view: ModelView, obs: Observation, terms: dict) -> dict[str, Term]:
     return evaluate_batch([view], obs, terms)[0]
 
 
-def evaluate_batch(views, obs: Observation, terms: dict) -> list[dict[str, Term]]:
-    """:func:`evaluate` for the views of a batch (:func:`view_models`): one launch for all their sums."""
+def evaluate_batch(views, obs, terms: dict) -> list[dict[str, Term]]:
+    """:func:`evaluate` for the views of a batch (:func:`view_models`): one launch for all their sums.
+
+    ``obs`` is one :class:`Observation` for all, or one per view (that view's camera's).
+    """
     names = list(terms)
-    steps = [[TERMS[name].steps(view, obs, sigma, **options) for name, (sigma, options) in terms.items()]
-             for view in views]
+    observations = list(obs) if isinstance(obs, (list, tuple)) else [obs] * len(views)
+    steps = [[TERMS[name].steps(view, o, sigma, **options) for name, (sigma, options) in terms.items()]
+             for view, o in zip(views, observations)]
     return [dict(zip(names, t)) for t in _run(views, steps)]
 
 

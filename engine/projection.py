@@ -56,18 +56,23 @@ def project_model(model: BodyModel, params, camera: Camera, *, columns=None, jac
                           kinematics=None if kinematics is None else [kinematics])[0]
 
 
-def project_models(model: BodyModel, params, camera: Camera, *, columns=None, jacobian: bool = True,
+def project_models(model: BodyModel, params, camera, *, columns=None, jacobian: bool = True,
                    dense: bool = False, kinematics=None) -> list[ModelProjection]:
     """:func:`project_model` for B parameter vectors ``params`` (B, P) at once: one kernel launch.
 
-    ``kinematics``, optional, is the list of their ``model.kinematics``. The
-    members' arrays are views of batch-wide arrays, which their Jacobians
-    share (:func:`~silpose.engine.jacobian.normal_equations` sums over all in one launch).
+    ``camera`` is one :class:`Camera` for all, or a list of B, one per member (the views of a
+    scene: the same pose may come once per camera). ``kinematics``, optional, is the list of
+    their ``model.kinematics``. The members' arrays are views of batch-wide arrays, which their
+    Jacobians share (:func:`~silpose.engine.jacobian.normal_equations` sums over all in one launch).
     """
     xs = [model.check(x) for x in params]
     cols = np.flatnonzero(model.estimated) if columns is None else np.asarray(columns, dtype=int)
     kins = kinematics or [model.kinematics(x) for x in xs]
-    cam = (camera.fx, camera.fy, camera.cx, camera.cy, camera.R, camera.t)
+    cams = list(camera) if isinstance(camera, (list, tuple)) else [camera]
+    if len(cams) not in (1, len(xs)):
+        raise ValueError(f"got {len(cams)} cameras for {len(xs)} parameter vectors: give one, or one for each")
+    cam = tuple(np.array([getattr(c, a) for c in cams]) for a in ("fx", "fy", "cx", "cy", "R", "t"))
+    near = np.array([c.near for c in cams])
     art = model.articulation(cols)
     locals_ = [model.local_nodes(x) for x in xs]
     shared = all(p is locals_[0] for p in locals_)   # the shapes' cache: one array while the shapes agree
@@ -78,12 +83,13 @@ def project_models(model: BodyModel, params, camera: Camera, *, columns=None, ja
 
     def articulated(b, with_jacobian):   # the mesh A(x_a, x_i, D_p) placed and projected in one kernel
         every = slice(None) if b is None else b  # (all members, or member b alone)
-        return project_articulated(local if shared else local[every], rotation[every], origin[every], *cam,
-                                   articulation=art, twists=twists[every], near=camera.near,
-                                   jacobian=with_jacobian)
+        one = slice(None) if b is None or len(cams) == 1 else slice(b, b + 1)   # (its camera)
+        return project_articulated(local if shared else local[every], rotation[every], origin[every],
+                                   *(c[one] for c in cam), articulation=art, twists=twists[every],
+                                   near=near[one], jacobian=with_jacobian)
 
     verts, xy, depth, C, J = articulated(None, jacobian and dense)
-    front = depth > camera.near
+    front = depth > near[:, None]
     if not jacobian:
         return [ModelProjection(verts[b], xy[b], depth[b], front[b], None, cols) for b in range(len(xs))]
     shape = np.flatnonzero((cols >= model.shape_slice.start) & (cols < model.shape_slice.stop))

@@ -28,25 +28,25 @@ from .loops import serial
 
 
 @ti.func
-def _pinhole(X: F64[2], n: ti.i32, cam: F64[1], xy: F64[2], depth: F64[1]):
-    """Project point n into xy/depth; return its 2×3 Jacobian (zero at or behind ``near``).
+def _pinhole(X: F64[2], n: ti.i32, cam: F64[2], k: ti.i32, xy: F64[2], depth: F64[1]):
+    """Project point n through camera k into xy/depth; return its 2×3 Jacobian (zero at or behind ``near``).
 
-    ``cam`` packs R (row-major, 9), t (3), fx, fy, cx, cy and near (17 values):
-    one kernel argument instead of five (each costs launch time)."""
+    Row k of ``cam`` packs R (row-major, 9), t (3), fx, fy, cx, cy and near (17 values):
+    one kernel argument instead of five (each costs launch time), one row per camera."""
     c = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
     for i in ti.static(range(3)):
-        c[i] = cam[3 * i] * X[n, 0] + cam[3 * i + 1] * X[n, 1] + cam[3 * i + 2] * X[n, 2] + cam[9 + i]
+        c[i] = cam[k, 3 * i] * X[n, 0] + cam[k, 3 * i + 1] * X[n, 1] + cam[k, 3 * i + 2] * X[n, 2] + cam[k, 9 + i]
     depth[n] = c[2]
     C = ti.Matrix.zero(ti.f64, 2, 3)
     if c[2] != 0.0:
         iz = 1.0 / c[2]
         u, v = c[0] * iz, c[1] * iz
-        xy[n, 0] = cam[12] * u + cam[14]
-        xy[n, 1] = cam[13] * v + cam[15]
-        if c[2] > cam[16]:
+        xy[n, 0] = cam[k, 12] * u + cam[k, 14]
+        xy[n, 1] = cam[k, 13] * v + cam[k, 15]
+        if c[2] > cam[k, 16]:
             for j in ti.static(range(3)):
-                C[0, j] = cam[12] * iz * (cam[j] - u * cam[6 + j])
-                C[1, j] = cam[13] * iz * (cam[3 + j] - v * cam[6 + j])
+                C[0, j] = cam[k, 12] * iz * (cam[k, j] - u * cam[k, 6 + j])
+                C[1, j] = cam[k, 13] * iz * (cam[k, 3 + j] - v * cam[k, 6 + j])
     else:
         xy[n, 0] = ti.math.nan
         xy[n, 1] = ti.math.nan
@@ -55,9 +55,9 @@ def _pinhole(X: F64[2], n: ti.i32, cam: F64[1], xy: F64[2], depth: F64[1]):
 
 @lean
 @ti.kernel
-def _project(X: F64[2], cam: F64[1], want_jacobian: ti.i32, xy: F64[2], depth: F64[1], J: F64[3]):
+def _project(X: F64[2], cam: F64[2], want_jacobian: ti.i32, xy: F64[2], depth: F64[1], J: F64[3]):
     for n in range(X.shape[0]):
-        C = _pinhole(X, n, cam, xy, depth)
+        C = _pinhole(X, n, cam, 0, xy, depth)
         if want_jacobian != 0:
             for r, j in ti.static(ti.ndrange(2, 3)):
                 J[n, r, j] = C[r, j]
@@ -65,7 +65,7 @@ def _project(X: F64[2], cam: F64[1], want_jacobian: ti.i32, xy: F64[2], depth: F
 
 @lean
 @ti.kernel
-def _project_articulated(local: F64[2], frame: F64[2], cam: F64[1], twist: F64[2], point_group: I32[1],
+def _project_articulated(local: F64[2], frame: F64[2], cam: F64[2], twist: F64[2], point_group: I32[1],
                          column: I32[2], X: F64[2], xy: F64[2], depth: F64[1], C: F64[3], J: F64[3],
                          jacobian: ti.template(), serial: ti.template()):
     """Point m = b N + n is point n of hypothesis b (N = ``point_group.shape[0]``, B = ``twist.shape[0]``);
@@ -74,7 +74,8 @@ def _project_articulated(local: F64[2], frame: F64[2], cam: F64[1], twist: F64[2
     columns group g's twists fill, then those columns; ``cam``: the camera (17 values, see
     :func:`_pinhole`); ``twist[b]``: per group g and slot j the summed twist (ω, v0) of the column
     ``column[g, 1 + j]``. A point writes its world position, image point and camera Jacobian, and
-    (``jacobian``) visits only its group's columns of J, writing each once; the rest of J stays zero."""
+    (``jacobian``) visits only its group's columns of J, writing each once; the rest of J stays zero.
+    ``cam`` holds one camera for all hypotheses or one per hypothesis (row b)."""
     slots = column.shape[1] - 1
     points, groups = point_group.shape[0], column.shape[0]
     shared = local.shape[0] == points
@@ -87,7 +88,7 @@ def _project_articulated(local: F64[2], frame: F64[2], cam: F64[1], twist: F64[2
         for i in ti.static(range(3)):
             X[m, i] = (frame[f, 4 * i] * local[q, 0] + frame[f, 4 * i + 1] * local[q, 1]
                        + frame[f, 4 * i + 2] * local[q, 2] + frame[f, 4 * i + 3])
-        Cn = _pinhole(X, m, cam, xy, depth)
+        Cn = _pinhole(X, m, cam, ti.min(b, cam.shape[0] - 1), xy, depth)
         for r, j in ti.static(ti.ndrange(2, 3)):
             C[m, r, j] = Cn[r, j]
         if ti.static(jacobian):
@@ -179,8 +180,13 @@ def articulation(point_group, twist_group, moves, twist_column=None, n_columns=N
 
 
 def _camera(fx, fy, cx, cy, R, t, near) -> np.ndarray:
-    return np.concatenate([np.asarray(R, np.float64).ravel(), np.asarray(t, np.float64).ravel(),
-                           [fx, fy, cx, cy, near]])
+    """(C, 17) rows of :func:`_pinhole`: one camera (scalars, R (3, 3), t (3,)), or C cameras
+    (R (C, 3, 3), t (C, 3), the others scalars or (C,))."""
+    intrinsics = np.broadcast_arrays(*(np.asarray(v, np.float64).reshape(-1) for v in (fx, fy, cx, cy, near)))
+    parts = [np.asarray(R, np.float64).reshape(-1, 9), np.asarray(t, np.float64).reshape(-1, 3),
+             np.stack(intrinsics, 1)]
+    n = max(len(p) for p in parts)
+    return np.concatenate([np.broadcast_to(p, (n, p.shape[1])) for p in parts], 1)
 
 
 def pinhole_project(points, fx, fy, cx, cy, R, t, *, near=1e-3, jacobian=False):
@@ -194,9 +200,12 @@ def pinhole_project(points, fx, fy, cx, cy, R, t, *, near=1e-3, jacobian=False):
     n = X.shape[0]
     xy, depth = np.empty((n, 2)), np.empty(n)
     J = np.zeros((n, 2, 3) if jacobian else (1, 2, 3))
+    cam = _camera(fx, fy, cx, cy, R, t, near)
+    if len(cam) != 1:
+        raise ValueError(f"pinhole_project takes one camera, got {len(cam)}")
     if n:
         runtime.ensure()
-        _project(X, _camera(fx, fy, cx, cy, R, t, near), int(jacobian), xy, depth, J)
+        _project(X, cam, int(jacobian), xy, depth, J)
     return xy, depth, (J if jacobian else None)
 
 
@@ -214,7 +223,8 @@ def project_articulated(local, rotation, origin, fx, fy, cx, cy, R, t, *, articu
         A leading axis B holds B hypotheses (poses), all placed and projected
         in one launch; every output then has that axis too.
     fx, fy, cx, cy, R, t
-        The camera (see :func:`pinhole_project`).
+        The camera (see :func:`pinhole_project`), or one per hypothesis (a leading axis B on
+        each: ``R`` (B, 3, 3), ``t`` (B, 3), the others (B,)), such as B views of one pose.
     articulation : Articulation
         Which twists move which points, into which column (:func:`articulation`).
     twists : (6, T) or (B, 6, T) float
@@ -245,10 +255,13 @@ def project_articulated(local, rotation, origin, fx, fy, cx, cy, R, t, *, articu
     k = art.n_columns
     X, xy, depth, C = np.empty((b * n, 3)), np.empty((b * n, 2)), np.empty(b * n), np.empty((b * n, 2, 3))
     J = np.zeros((b * n, 2, max(k, 1)) if jacobian else (1, 2, 1))
+    cam = _camera(fx, fy, cx, cy, R, t, near)
+    if len(cam) not in (1, b):
+        raise ValueError(f"got {len(cam)} cameras for {b} hypotheses: give one, or one per hypothesis")
     if n:
         runtime.ensure()
-        _project_articulated(P, frame, _camera(fx, fy, cx, cy, R, t, near), twist, art.point_group,
-                             art.column, X, xy, depth, C, J, bool(jacobian), serial(b * n))
+        _project_articulated(P, frame, cam, twist, art.point_group, art.column, X, xy, depth, C, J,
+                             bool(jacobian), serial(b * n))
     out = (X, xy, depth, C) + ((J[:, :, :k],) if jacobian else ())
     out = tuple(a.reshape(*lead, n, *a.shape[1:]) for a in out)
     return out if jacobian else out + (None,)

@@ -99,3 +99,41 @@ def test_a_reference_per_start(model, camera, scene):
         same(res, fit_frame(model, camera, sil, x0, reference=x0, max_iterations=4))
     with pytest.raises(ValueError, match="reference"):
         fit_batch(model, camera, sil, inits, reference=np.zeros((3, len(truth))))
+
+
+def test_the_views_of_a_scene_in_one_batch_equal_each_camera_alone(model, camera, scene):
+    """Poses × cameras as one batch (one launch per stage): each member's terms are those of its
+    pose seen by its camera alone, bit for bit; cameras of different sizes cannot share a batch."""
+    truth, _ = scene
+    cams = [camera, Camera.look_at((3.0, 1.4, 2.0), (0, 0.9, 0), width=camera.width, height=camera.height)]
+    obs = [lk.Observation(c, render_silhouette(model, truth, c)) for c in cams]
+    cols = np.flatnonzero(model.estimated)
+    xs = [start(model, truth, 10.0, seed=s) for s in range(2)]
+    options = {name: (lk.SIGMA[name], {}) for name in ("area", "attraction", "explanation")}
+    members = [(x, c, o) for c, o in zip(cams, obs) for x in xs]
+    views = lk.view_models(model, [x for x, _, _ in members], [c for _, c, _ in members], cols)
+    together = lk.evaluate_batch(views, [o for _, _, o in members], options)
+    for (x, c, o), terms in zip(members, together):
+        alone = lk.evaluate(lk.view_model(model, x, c, cols), o, options)
+        for name in options:
+            assert terms[name].energy == alone[name].energy
+            np.testing.assert_array_equal(terms[name].gradient, alone[name].gradient)
+            np.testing.assert_array_equal(terms[name].hessian, alone[name].hessian)
+    small = Camera.look_at((3.0, 1.4, 2.0), (0, 0.9, 0), width=camera.width // 2, height=camera.height // 2)
+    with pytest.raises(ValueError, match="image size"):
+        lk.view_models(model, xs, [camera, small], cols)
+
+
+def test_a_fit_over_cameras_of_two_sizes_sums_every_view(model, camera, scene):
+    """fit_frame batches the views of one size together and the others apart; its energy is still
+    the sum over the views, each evaluated alone."""
+    truth, _ = scene
+    cams = [camera, Camera.look_at((3.0, 1.4, 2.0), (0, 0.9, 0), width=camera.width // 2, height=camera.height // 2),
+            Camera.look_at((-3.0, 1.4, 2.0), (0, 0.9, 0), width=camera.width, height=camera.height)]
+    obs = [lk.Observation(c, render_silhouette(model, truth, c)) for c in cams]
+    res = fit_frame(model, cams, obs, start(model, truth, 6.0, seed=5), max_iterations=3, penetration=False)
+    cols = np.flatnonzero(model.estimated)
+    options = {name: (lk.SIGMA[name], {}) for name in ("area", "attraction")}
+    alone = [lk.evaluate(lk.view_model(model, res.params, c, cols), o, options) for c, o in zip(cams, obs)]
+    assert res.energy == pytest.approx(sum(t.energy for terms in alone for t in terms.values()), rel=1e-12)
+    assert res.terms["area"] == pytest.approx(sum(terms["area"].energy for terms in alone), rel=1e-12)

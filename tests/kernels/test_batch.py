@@ -85,3 +85,29 @@ def test_batched_projection_equals_each_alone(shared_local):
                                       articulation=art, twists=twists[m])
         for got, want in zip(out, alone):
             np.testing.assert_array_equal(got[m], want)
+
+
+def test_a_camera_per_hypothesis_projects_each_as_its_own_camera_alone():
+    """B views of one pose in one launch: hypothesis m through camera m equals it alone through that camera."""
+    rng = np.random.default_rng(3)
+    n, b = 200, 4
+    group = rng.integers(0, 4, n)
+    art = P.articulation(group, [0, 0, 1, 2, 2, 3, 1, 3], MOVES, [0, 1, 2, 3, -1, 4, 5, 5], 7)
+    rotation = np.broadcast_to(np.linalg.qr(rng.normal(size=(4, 3, 3)))[0], (b, 4, 3, 3))
+    origin = np.broadcast_to(rng.normal(size=(4, 3)) * 0.3, (b, 4, 3))
+    twists = np.broadcast_to(rng.normal(size=(6, 8)), (b, 6, 8))
+    local = rng.uniform(-1, 1, (n, 3))
+    cams = [{**CAMERA, "fx": CAMERA["fx"] * (1 + 0.1 * m), "cx": CAMERA["cx"] + 3 * m,
+             "R": np.linalg.qr(rng.normal(size=(3, 3)))[0],
+             "t": np.asarray(CAMERA["t"], float) + (0, 0, 0.5 * m)} for m in range(b)]
+    table = {k: np.stack([c[k] for c in cams]) for k in CAMERA}
+    out = P.project_articulated(local, rotation, origin, **table, articulation=art, twists=twists)
+    for m in range(b):
+        alone = P.project_articulated(local, rotation[m], origin[m], **cams[m], articulation=art, twists=twists[m])
+        for got, want in zip(out, alone):
+            np.testing.assert_array_equal(got[m], want)
+    with pytest.raises(ValueError, match="3 cameras for 4 hypotheses"):
+        P.project_articulated(local, rotation, origin, **{k: v[:3] for k, v in table.items()}, articulation=art,
+                              twists=twists)
+    with pytest.raises(ValueError, match="one camera"):
+        P.pinhole_project(local, **table)
