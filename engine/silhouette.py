@@ -376,11 +376,18 @@ class SilhouetteExtractor:
 
     def __call__(self, frame: np.ndarray, *, roi=None, prior=None) -> np.ndarray:
         """The subject's silhouette in ``frame``; ``.last_info`` says which component (or None)."""
+        self.segment(frame)
+        return self.reselect(roi=roi, prior=prior)
+
+    def segment(self, frame: np.ndarray) -> np.ndarray:
+        """The cleaned foreground of ``frame``, every component (:attr:`foreground_mask`), the
+        background model updated: what calling the extractor does before choosing the subject,
+        for callers that choose it themselves."""
         changed = self._foreground(frame, self.learning_rate)
         self._mask = clean(changed, self.morphology)
         if self.update_rate and self._subtractor is None:
             self._update(frame, changed)
-        return self.reselect(roi=roi, prior=prior)
+        return self._mask
 
     def describe(self) -> str:
         """One line on the background model and the shadow test, for a run's log."""

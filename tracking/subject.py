@@ -136,10 +136,11 @@ class SubjectTracker:
         if self.state == "lost":
             return self._reacquire(labels, stats, centroids, ids, image, empty)
         best, best_key = None, None
+        predicted, expected_area = self._predicted_centroid(expected), max(int(expected.sum()), 1)
         for k in ids:
             blob = labels == k
-            overlap = float((blob & expected).sum()) / max(int(expected.sum()), 1)
-            offset = np.linalg.norm(centroids[k] - self._predicted_centroid(expected)) / self._height()
+            overlap = float((blob & expected).sum()) / expected_area
+            offset = np.linalg.norm(centroids[k] - predicted) / self._height()
             if overlap < cfg.min_overlap and offset > cfg.max_offset:
                 continue
             key = (overlap, -offset)
@@ -288,7 +289,7 @@ class SubjectTracker:
         return blob | np.isin(labels, pieces) if pieces.size else blob
 
     def _seen(self, blob, image, *, update: bool, colours=None):
-        ys, xs = np.nonzero(blob)
+        ys, xs = _pixels(blob)
         centroid = np.array([xs.mean(), ys.mean()])
         if self._last is not None and self.state != "reacquired":
             self._motion = centroid - self._last[1]
@@ -340,7 +341,7 @@ class SubjectTracker:
         return moved
 
     def _predicted_centroid(self, expected):
-        ys, xs = np.nonzero(expected)
+        ys, xs = _pixels(expected)
         return np.array([xs.mean(), ys.mean()]) if xs.size else self._last[1] + self._motion
 
 
@@ -376,6 +377,20 @@ def _edges(box, shape: tuple) -> set:
 
 
 _EDGES = ("left", "top", "right", "bottom")
+
+
+def _pixels(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.nonzero(mask)``, searched in the mask's bounding box only (same pixels, same order).
+
+    Examples
+    --------
+    >>> mask = np.zeros((5, 6), bool); mask[1, 4] = mask[3, 2] = True
+    >>> [a.tolist() for a in _pixels(mask)] == [a.tolist() for a in np.nonzero(mask)]
+    True
+    """
+    x, y, w, h = cv2.boundingRect(np.ascontiguousarray(mask, dtype=bool).view(np.uint8))
+    ys, xs = np.nonzero(mask[y:y + h, x:x + w])
+    return ys + y, xs + x
 
 
 def _grown(mask: np.ndarray, radius: int) -> np.ndarray:

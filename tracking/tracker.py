@@ -132,9 +132,13 @@ class Step:
 
 def _subject(mask: np.ndarray, state: SubjectState) -> Subject | None:
     """The :class:`Subject` record of the pixels the identity kept (None when lost or empty)."""
-    ys, xs = np.nonzero(mask)
-    if not xs.size or state.bbox is None:
+    if state.bbox is None:
         return None
+    x, y, w, h = state.bbox                      # the kept pixels' box
+    ys, xs = np.nonzero(mask[y:y + h, x:x + w])
+    if not xs.size:
+        return None
+    xs, ys = xs + x, ys + y
     overlap = int(round((state.overlap or 1.0) * xs.size))
     return Subject(0, int(xs.size), state.bbox, (float(xs.mean()), float(ys.mean())), overlap,
                    state.candidates, state.reason)
@@ -317,8 +321,7 @@ class Tracker:
         for v, (extractor, image, prior) in enumerate(zip(self.extractors, images, priors)):
             roi = self.roi if not self._fitted and v == 0 else None   # the user's box picks the subject
             if masks is None:
-                extractor(image, roi=roi, prior=prior)
-                foreground = extractor.foreground_mask
+                foreground = extractor.segment(image)
             else:
                 foreground = clean(np.asarray(masks[v] if not isinstance(masks, np.ndarray) else masks, bool),
                                    extractor.morphology)

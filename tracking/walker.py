@@ -44,9 +44,7 @@ def self_calibrate(source, extractor: SilhouetteExtractor, roi, model: BodyModel
     first = next(iter(source)).index     # the roi's frame; the walk goes on past the frames tracked
     walk = (f for f in whole_source(source) if f.index >= first)
     for k, frame in zip(range(frames), walk):
-        if frame.mask is None:
-            extractor(frame.image)
-        foreground = extractor.foreground_mask if frame.mask is None else frame.mask
+        foreground = extractor.segment(frame.image) if frame.mask is None else frame.mask
         mask, state = follow.choose(foreground, frame.image, None, roi if k == 0 else None)
         points = head_foot(mask) if state.state == "tracking" else None
         if points is not None:
