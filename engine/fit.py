@@ -30,6 +30,12 @@ from .prior import SIGMA_REFERENCE, non_penetrations, reference_pull, rest_prior
 #: the model by more than this is below what the silhouette can tell.
 PTOL = 0.5
 
+#: Most (pose, view) members evaluated in one batch: views are batched together up to this
+#: many members. Beyond it the batch's temporaries outgrow what the heap keeps (the default
+#: body, B = 144: the 4-view start's 36 candidates in all views took 13.8–16.1 s, against
+#: 11.2–12.7 s one view at a time).
+BATCH_MEMBERS = 64
+
 
 @dataclass
 class FitResult:
@@ -227,11 +233,10 @@ class _Energy:
     def __init__(self, model: BodyModel, observations, options: dict, cols, starts, priors: dict):
         self.model, self.observations, self.options, self.cols = model, observations, options, cols
         self.starts, self.priors = starts, priors
-        #: the views evaluated together (:func:`likelihood.view_models`): those of one image size and near plane
         kinds: dict = {}
         for v, o in enumerate(observations):
             kinds.setdefault((o.camera.shape, o.camera.near), []).append(v)
-        self.groups = list(kinds.values())
+        self.kinds = list(kinds.values())      # the views that can share a batch: one image size and near plane
 
     def full(self, xe, member: int) -> np.ndarray:
         x = self.starts[member].copy()
@@ -243,7 +248,9 @@ class _Energy:
         xs = [self.full(xe, m) for xe, m in zip(xes, members)]
         kins = [model.kinematics(x) for x in xs]
         seen = [{} for _ in xs]        # per pose: view → (its terms, image points in front, raster)
-        for group in self.groups:      # the views of one image size and near plane: one batch
+        per_batch = max(1, BATCH_MEMBERS // len(xs))
+        groups = [kind[i:i + per_batch] for kind in self.kinds for i in range(0, len(kind), per_batch)]
+        for group in groups:           # views of one image size and near plane, every pose in each: one batch
             observations = [self.observations[v] for v in group for _ in xs]
             cameras = observations[0].camera if len(group) == 1 else [o.camera for o in observations]
             views = lk.view_models(model, [x for _ in group for x in xs], cameras, cols,

@@ -137,3 +137,21 @@ def test_a_fit_over_cameras_of_two_sizes_sums_every_view(model, camera, scene):
     alone = [lk.evaluate(lk.view_model(model, res.params, c, cols), o, options) for c, o in zip(cams, obs)]
     assert res.energy == pytest.approx(sum(t.energy for terms in alone for t in terms.values()), rel=1e-12)
     assert res.terms["area"] == pytest.approx(sum(terms["area"].energy for terms in alone), rel=1e-12)
+
+
+def test_views_split_into_batches_of_a_few_members_give_the_same_fits(model, camera, scene, monkeypatch):
+    """``BATCH_MEMBERS`` only says how many (pose, view) pairs share a launch: a fit of two starts
+    in three views, batched whole or one view at a time, is the same to the last bit."""
+    from silpose.engine import fit as fit_module
+
+    truth, _ = scene
+    cams = [camera] + [Camera.look_at((3.0 * s, 1.4, 2.0), (0, 0.9, 0), width=camera.width, height=camera.height)
+                       for s in (1, -1)]
+    obs = [lk.Observation(c, render_silhouette(model, truth, c)) for c in cams]
+    inits = [start(model, truth, 8.0, seed=s) for s in (30, 31)]
+    whole = fit_batch(model, cams, obs, inits, max_iterations=3)
+    monkeypatch.setattr(fit_module, "BATCH_MEMBERS", 2)
+    split = fit_batch(model, cams, obs, inits, max_iterations=3)
+    for a, b in zip(whole, split):
+        assert a.energy == b.energy and a.iterations == b.iterations
+        np.testing.assert_array_equal(a.params, b.params)
