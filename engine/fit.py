@@ -66,7 +66,7 @@ def _views(camera, silhouette):
 
 
 def _observation(camera: Camera, silhouette) -> lk.Observation:
-    """The view's :class:`likelihood.Observation`: given (fields already built, reused) or made."""
+    """The view's :class:`observation.Observation`: given (fields already built, reused) or made."""
     if isinstance(silhouette, lk.Observation):
         if silhouette.camera is not camera:
             raise ValueError("an Observation passed as a silhouette must be of the same camera")
@@ -89,7 +89,7 @@ def fit_frame(model: BodyModel, camera, silhouette, init, terms=("area", "attrac
         One camera, or the calibrated cameras of one scene; the terms sum over views.
     silhouette : bool (H, W) or list of them
         Target silhouettes, one per camera, each of that camera's size; or
-        :class:`likelihood.Observation` s, whose distance fields are then
+        :class:`observation.Observation` s, whose distance fields are then
         reused across fits of the same frame (restarts, start candidates).
     init : (P,) float
         Start; clipped into the limits with a warning if outside.

@@ -2,7 +2,7 @@
 
 Every term is a function ``term(view, obs, sigma) -> Term`` of
 
-* an :class:`Observation`: one camera's silhouette and the fields built from it
+* an :class:`~.observation.Observation`: one camera's silhouette and the fields built from it
   once per frame (its area, its fast-marching distance field D, ...), and
 * a :class:`ModelView`: the model seen by that camera at the current parameters
   (node image points r_i and Jacobians J_i, the z-buffer, node and triangle
@@ -49,17 +49,16 @@ Terms (``TERMS``):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cached_property, wraps
+from functools import wraps
 
-import cv2
 import numpy as np
 
-from silpose.kernels import (Raster, Visibility, accumulate, distance_transform, nearest_points_batch, sample_field,
-                             visible_area)
+from silpose.kernels import Raster, Visibility, accumulate, nearest_points_batch, visible_area
 
 from .body import BodyModel
 from .camera import Camera
 from .jacobian import NodeJacobian, normal_equations, vjp_rows
+from .observation import Field, Observation
 from .projection import ModelProjection, project_models
 from .render import rasterize_nodes
 
@@ -74,17 +73,6 @@ ATTRACTION_POWER = 2
 #: image with y down, so eq. 2's shoelace is negative for them; this flips it.
 FRONT = -1.0
 
-_BLUR_PX = 2.0
-
-#: D is built on the silhouette's bounding box grown by this many pixels
-#: (clipped to the image). It is exact there, since the box holds every
-#: silhouette pixel; beyond it the sampler continues D as its value at the
-#: box's edge plus the distance to the edge, an upper bound of the true D
-#: that still pulls towards the silhouette, at a fifth of the full image's cost
-#: (640 × 480, a person-sized silhouette; 64 px gave the same tracked demo at 1.5× the cost).
-FIELD_MARGIN = 32
-
-
 @dataclass(frozen=True)
 class Term:
     energy: float
@@ -94,85 +82,6 @@ class Term:
     @staticmethod
     def zero(k: int) -> "Term":
         return Term(0.0, np.zeros(k), np.zeros((k, k)))
-
-
-@dataclass(frozen=True)
-class Field:
-    """A field on a box of the image, ``values[y − y0, x − x0]``, that can be sampled anywhere."""
-
-    values: np.ndarray
-    origin: tuple[int, int] = (0, 0)   # (x0, y0) of the box
-
-    def sample(self, points, *, hessian: bool = True, scratch: bool = False):
-        """Value, gradient and Hessian at image points (:func:`~silpose.kernels.sample_field`);
-        with ``scratch``, ``points`` (a float64 array) may be overwritten."""
-        points = np.asarray(points, dtype=np.float64)
-        if scratch:
-            points -= self.origin
-        else:
-            points = points - self.origin
-        return sample_field(self.values, points, hessian=hessian)
-
-
-class Observation:
-    """One view's silhouette and what the terms sample on it, computed once per frame.
-
-    ``pixel_scale`` is the length, in pixels, of one unit of the distance terms
-    (``attraction``, ``explanation``): their residuals are divided by it, so that
-    their σ hold in the silhouette's own size rather than in pixels. At 1 (the
-    default) σ is in pixels. A tracker passes the subject's height over the
-    height that σ was set for, so that a person far from the camera (fewer
-    pixels for the same error) is not held by the priors more than a near one.
-
-    Examples
-    --------
-    >>> cam = Camera.look_at((0, 1, 5), (0, 1, 0), width=64, height=48)
-    >>> mask = np.zeros((48, 64), bool); mask[10:40, 28:36] = True
-    >>> obs = Observation(cam, mask, pixel_scale=0.5)
-    >>> obs.area, obs.pixel_scale
-    (240.0, 0.5)
-    """
-
-    def __init__(self, camera: Camera, silhouette, *, pixel_scale: float = 1.0):
-        if not (np.isfinite(pixel_scale) and pixel_scale > 0):
-            raise ValueError(f"pixel_scale must be a positive number, got {pixel_scale}")
-        mask = np.asarray(silhouette)
-        if mask.dtype != bool:
-            raise ValueError(f"silhouette must be a bool mask, got dtype {mask.dtype}")
-        if mask.shape != camera.shape:
-            raise ValueError(f"silhouette is {mask.shape[1::-1] if mask.ndim == 2 else mask.shape} "
-                             f"(W, H) but the camera is {camera.width}x{camera.height}")
-        self.camera = camera
-        self.silhouette = mask
-        self.area = float(mask.sum())
-        self.pixel_scale = float(pixel_scale)
-
-    @cached_property
-    def distance(self) -> Field:
-        """D of eq. 10–11: 0 on the silhouette, the fast-marching distance to it elsewhere.
-
-        Built on the silhouette's box grown by :data:`FIELD_MARGIN` pixels.
-        """
-        mask = self.silhouette
-        rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
-        if rows.size == 0:
-            return Field(distance_transform(mask))   # +inf everywhere: sampling it raises
-        (h, w), m = mask.shape, FIELD_MARGIN
-        y0, y1 = max(rows[0] - m, 0), min(rows[-1] + m + 1, h)
-        x0, x1 = max(cols[0] - m, 0), min(cols[-1] + m + 1, w)
-        return Field(distance_transform(mask[y0:y1, x0:x1]), (int(x0), int(y0)))
-
-    @cached_property
-    def outside(self) -> Field:
-        """1 − S̃: the silhouette's complement, blurred so that Deutscher's term has a gradient."""
-        s = cv2.GaussianBlur(self.silhouette.astype(np.float32), (0, 0), _BLUR_PX)
-        return Field(1.0 - s)
-
-    @cached_property
-    def pixels(self) -> np.ndarray:
-        """(M, 2) x, y of the silhouette's pixels."""
-        ys, xs = np.nonzero(self.silhouette)
-        return np.stack([xs, ys], 1)
 
 
 @dataclass

@@ -33,7 +33,7 @@ import numpy as np
 from .body import BodyModel
 from .camera import Camera
 from .fit import FitResult, _observation, _views, fit_batch
-from .likelihood import Observation
+from .observation import Observation
 
 #: Default inflation of the standard deviations sqrt(diag H⁻¹)-like of the samples.
 SCALE = 8.0

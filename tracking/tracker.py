@@ -50,7 +50,7 @@ from silpose.engine.anatomy import ROOT_DOFS
 from silpose.engine.body_size import BodySize, estimate_body_size, scaled_body
 from silpose.engine.fit import FitResult, fit_batch, fit_frame
 from silpose.engine.search import search_frame
-from silpose.engine.likelihood import Observation
+from silpose.engine.observation import Observation
 from silpose.engine.metrics import iou
 from silpose.engine.silhouette import SilhouetteExtractor, Subject, clean, smooth_silhouette
 
@@ -258,7 +258,7 @@ class Tracker:
                     identities, size)
 
     def _pixel_scale(self, mask: np.ndarray) -> float:
-        """The distance terms' unit in this view (:class:`~silpose.engine.likelihood.Observation`):
+        """The distance terms' unit in this view (:class:`~silpose.engine.observation.Observation`):
         1 for a silhouette ``sigma_height_px`` tall or taller, else its height over that.
 
         The data terms count pixels, the priors metres and radians: without this, a

@@ -138,12 +138,7 @@ def test_reference_pull(scene):
     assert t.gradient[5] == pytest.approx(0.2 / 0.25)
 
 
-def test_observation_rejects_bad_silhouettes(scene):
-    _, cam, *_ = scene
-    with pytest.raises(ValueError, match="bool"):
-        lk.Observation(cam, np.zeros(cam.shape, np.uint8))
-    with pytest.raises(ValueError, match="camera is 320x240"):
-        lk.Observation(cam, np.zeros((10, 10), bool))
+def test_unknown_terms_are_named():
     with pytest.raises(ValueError, match="unknown likelihood term"):
         lk.check_terms(("area", "edges"))
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from silpose.engine import BodyModel, Camera, fit_frame, iou, render_silhouette, search_frame
-from silpose.engine.likelihood import Observation
+from silpose.engine.observation import Observation
 from scipy.spatial.transform import Rotation
 
 from silpose.engine.search import (chain_parameters, covariance_samples, half_resolution, heading_turns,
