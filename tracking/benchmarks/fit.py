@@ -283,6 +283,37 @@ def search_rows(model: BodyModel, cam: Camera, cases, observations, quick: bool)
     return [row]
 
 
+def views_rows(model: BodyModel, cam: Camera, quick: bool):
+    """fit_frame in four views around the body: the views in one batch (one launch per stage for
+    all of them) beside one view per batch (``fit.BATCH_MEMBERS = 1``, how every view was evaluated
+    before), from the same starts; the fits must be the same to the last bit."""
+    from silpose.engine import fit as fit_module
+
+    poses = [truth for truth, *_ in targets(2 if quick else 3, cam)]
+    starts = [perturbed_start(model, truth, START_DEG, np.random.default_rng([p, 3])) for p, truth in enumerate(poses)]
+    centre = model.mesh(poses[0]).vertices.mean(axis=0)
+    cams = [Camera.look_at(centre + 4.0 * np.array([np.sin(a), 0.1, np.cos(a)]), centre, width=cam.width,
+                           height=cam.height) for a in np.radians([0.0, 90.0, 180.0, 270.0])]
+    views = [[lk.Observation(c, render_silhouette(model, truth, c)) for c in cams] for truth in poses]
+    cases = range(len(poses))
+
+    def fit(i, members):
+        default, fit_module.BATCH_MEMBERS = fit_module.BATCH_MEMBERS, members
+        try:
+            res = fit_frame(model, cams, views[i], starts[i], max_iterations=8)
+        finally:
+            fit_module.BATCH_MEMBERS = default
+        return res.params, res.energy
+
+    runs = {"silpose fit_frame, views batched": _Cycle(lambda i: fit(i, fit_module.BATCH_MEMBERS), len(cases)),
+            "silpose fit_frame, one view per batch": _Cycle(lambda i: fit(i, 1), len(cases))}
+    rows = compare("fit", "fit_frame, 4 views", f"{model.n_nodes} nodes, 4 x {cam.width}x{cam.height}, "
+                   f"{len(cases)} frames, 8 iterations", runs, repeats=len(cases) * (1 if quick else 3))
+    ours, peer = ([r for _, r in sorted(runs[row.impl].results.items())] for row in rows)
+    rows[0].accuracy = {"same_fits": all(np.array_equal(a[0], b[0]) and a[1] == b[1] for a, b in zip(ours, peer))}
+    return rows
+
+
 @suite("fit")
 def bench_fit(quick: bool):
     model = BodyModel.default(*((8, 12) if quick else (15, 24)))
@@ -291,4 +322,4 @@ def bench_fit(quick: bool):
     return (one_iteration_rows(model, cam, observed, start, peer=True, repeats=2 if quick else 15)
             + batch_rows(model, cam, observed, start, sizes=(1, 16) if quick else HYPOTHESES,
                          repeats=2 if quick else 7)
-            + whole_frame_rows(model, cam, quick))
+            + whole_frame_rows(model, cam, quick) + views_rows(model, cam, quick))
