@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from . import crop
+
 __all__ = ["Appearance", "bhattacharyya", "colour_bins", "colour_histogram"]
 
 HUE_BINS, SAT_BINS, GREY_BANDS = 12, 4, 4
@@ -30,12 +32,12 @@ def colour_bins(image: np.ndarray, mask: np.ndarray, *, min_saturation: int = 40
     """The histogram bin of every pixel of the BGR ``image`` under ``mask`` (int, in mask order).
 
     ``HUE_BINS × SAT_BINS`` chromatic bins, then ``GREY_BANDS`` achromatic bins by value.
-    Only the mask's bounding box is converted (a person is a tenth of a frame or less).
+    Only the mask's bounding box is converted (:func:`~silpose.engine.crop.box`).
     """
-    mask = np.ascontiguousarray(mask, dtype=bool)
-    x, y, w, h = cv2.boundingRect(mask.view(np.uint8))
-    box = np.ascontiguousarray(image[y:y + h, x:x + w])
-    hsv = (cv2.cvtColor(box, cv2.COLOR_BGR2HSV)[mask[y:y + h, x:x + w]] if w else np.empty((0, 3))).astype(np.int32)
+    mask = np.asarray(mask, bool)
+    where = crop.box(mask)
+    hsv = np.empty((0, 3), np.int32) if where is None else \
+        cv2.cvtColor(np.ascontiguousarray(image[where]), cv2.COLOR_BGR2HSV)[mask[where]].astype(np.int32)
     h, s, v = hsv[:, 0], hsv[:, 1], hsv[:, 2]
     chromatic = (s >= min_saturation) & (v >= min_value)
     hue_bin = np.minimum(h * HUE_BINS // 180, HUE_BINS - 1)
@@ -113,9 +115,9 @@ class Appearance:
         if self.histogram is None:
             return mask.copy()
         out = np.zeros_like(mask)
-        x, y, w, h = cv2.boundingRect(np.ascontiguousarray(mask).view(np.uint8))
-        inside = mask[y:y + h, x:x + w]
-        out[y:y + h, x:x + w][inside] = self.histogram[colour_bins(image, mask)] >= floor
+        where = crop.box(mask)
+        if where is not None:
+            out[where][mask[where]] = self.histogram[colour_bins(image[where], mask[where])] >= floor
         return out
 
     def distance(self, image: np.ndarray, mask: np.ndarray) -> float:

@@ -252,17 +252,16 @@ class _Energy:
         groups = [kind[i:i + per_batch] for kind in self.kinds for i in range(0, len(kind), per_batch)]
         for group in groups:           # views of one image size and near plane, every pose in each: one batch
             observations = [self.observations[v] for v in group for _ in xs]
-            cameras = observations[0].camera if len(group) == 1 else [o.camera for o in observations]
-            views = lk.view_models(model, [x for _ in group for x in xs], cameras, cols,
+            views = lk.view_models(model, [x for _ in group for x in xs], [o.camera for o in observations], cols,
                                    [k for _ in group for k in kins])
             for i, (view, terms) in enumerate(zip(views, lk.evaluate_batch(views, observations, self.options))):
                 v, b = group[i // len(xs)], i % len(xs)
                 seen[b][v] = (terms, np.where(view.projection.in_front[:, None], view.projection.xy, 0.0),
                               view.raster)
-        # in the views' order, whatever their batches
-        contributions = [[t for v in sorted(s) for t in s[v][0].items()] for s in seen]
-        points = [[s[v][1] for v in sorted(s)] for s in seen]
-        rasters = [[s[v][2] for v in sorted(s)] for s in seen]
+        ordered = [[s[v] for v in sorted(s)] for s in seen]   # in the views' order, whatever their batches
+        contributions = [[t for terms, _, _ in o for t in terms.items()] for o in ordered]
+        points = [[p for _, p, _ in o] for o in ordered]
+        rasters = [[r for _, _, r in o] for o in ordered]
         if priors["penetration"]:
             for b, term in enumerate(non_penetrations(model, xs, kins, cols)):
                 contributions[b].append(("penetration", term))

@@ -121,19 +121,19 @@ class _Batch:
     fields sampled at the in-front nodes (one launch per field), the nodes nearest the pixels the
     model misses (one launch per camera)."""
 
-    def __init__(self, xy, front, rasters, cameras):
+    def __init__(self, xy, front, rasters, seen_by):
         self.xy, self.front, self.rasters = xy, front, rasters   # (B, N, 2) image points, (B, N) in front
-        self.camera = cameras                                    # (B,) which camera sees each member
+        self.seen_by = seen_by                                   # (B,) which camera sees each member
         self._done = {}
 
     def _members(self, member: int) -> np.ndarray:
-        return np.flatnonzero(self.camera == self.camera[member])
+        return np.flatnonzero(self.seen_by == self.seen_by[member])
 
     def sample(self, field: Field, hessian: bool, member: int):
         """Per member of ``member``'s camera ``(nodes, value, grad, hess)``: the in-front nodes where ``field``
         is not zero (for D, those outside the silhouette; the others add nothing to a term), and the
         samples there (a dict by member)."""
-        key = ("sample", id(field), hessian, self.camera[member])
+        key = ("sample", id(field), hessian, self.seen_by[member])
         if key not in self._done:
             members = self._members(member)
             n = self.front.shape[1]
@@ -155,7 +155,7 @@ class _Batch:
     def nearest(self, pixels, max_pixels: int, member: int):
         """Per member of ``member``'s camera ``(nodes, missed, stride)`` of :meth:`ModelView.nearest`
         (``nodes`` None where no pixel is missed or no node is in front; a dict by member)."""
-        key = ("nearest", id(pixels), max_pixels, self.camera[member])
+        key = ("nearest", id(pixels), max_pixels, self.seen_by[member])
         if key not in self._done:
             out, asked = {}, []
             for m in self._members(member):
@@ -196,8 +196,8 @@ def view_models(model: BodyModel, params, camera, columns=None, kinematics=None)
     depth = np.stack([p.depth for p in projections])
     rasters = rasterize_nodes(model, xy, depth, first)
     visible = visible_area(rasters, xy, depth, model.triangles, incident=model.incidence, near=first.near)
-    index = {id(c): k for k, c in reversed(list(enumerate(cams)))}
-    seen_by = np.array([index[id(c)] for c in cams] if len(cams) > 1 else [0] * len(projections))
+    first_seen = {id(c): k for k, c in reversed(list(enumerate(cams)))}
+    seen_by = np.array([first_seen[id(c)] for c in cams] if len(cams) > 1 else [0] * len(projections))
     batch = _Batch(xy, np.stack([p.in_front for p in projections]), rasters, seen_by)
     return [ModelView(p, r, v, model.triangles, batch, b)
             for b, (p, r, v) in enumerate(zip(projections, rasters, visible))]

@@ -71,6 +71,8 @@ def project_models(model: BodyModel, params, camera, *, columns=None, jacobian: 
     cams = list(camera) if isinstance(camera, (list, tuple)) else [camera]
     if len(cams) not in (1, len(xs)):
         raise ValueError(f"got {len(cams)} cameras for {len(xs)} parameter vectors: give one, or one for each")
+    if all(c is cams[0] for c in cams):
+        cams = cams[:1]                   # one camera row serves them all
     cam = tuple(np.array([getattr(c, a) for c in cams]) for a in ("fx", "fy", "cx", "cy", "R", "t"))
     near = np.array([c.near for c in cams])
     art = model.articulation(cols)

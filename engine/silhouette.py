@@ -21,6 +21,8 @@ import numpy as np
 
 from silpose.kernels.checks import bool_mask
 
+from . import crop
+
 BackgroundModel = Literal["median", "mog2", "knn"]
 
 
@@ -104,7 +106,7 @@ def clean(mask: np.ndarray, radius: int = 1) -> np.ndarray:
     if radius == 0:
         return mask.copy()
     out = np.zeros_like(mask)
-    box = _box(mask, 2 * radius)
+    box = crop.box(mask, 2 * radius, even=True)
     if box is None:
         return out
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
@@ -158,7 +160,7 @@ def select_subject(mask: np.ndarray, roi=None, prior=None, *,
     -----
     Components are 8-connected (``cv2.connectedComponentsWithStats``, run on
     the box around the mask's pixels, with the same labels as on the whole
-    image: see ``_box``). The chosen one has the largest overlap with the roi
+    image: see :func:`~silpose.engine.crop.box`). The chosen one has the largest overlap with the roi
     or the prior, or with the whole image when neither is given, i.e. it is
     the largest; ties go to the larger component.
     """
@@ -172,7 +174,7 @@ def select_subject(mask: np.ndarray, roi=None, prior=None, *,
         if prior.shape != mask.shape:
             raise ValueError(f"prior {prior.shape} and mask {mask.shape} differ in shape")
     out = np.zeros_like(mask)
-    box = _box(mask)
+    box = crop.box(mask, even=True)
     if box is None:
         return out, None
     n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask[box].view(np.uint8),
@@ -201,20 +203,6 @@ def select_subject(mask: np.ndarray, roi=None, prior=None, *,
                     _shifted(centroids[best, 1], area[best], top)),
                    int(overlap[best]), int(eligible.sum()), reason)
     return out, info
-
-
-def _box(mask: np.ndarray, margin: int = 0):
-    """Slices of the box around ``mask``'s pixels grown by ``margin``, None when it has none.
-
-    The box starts on an even row and column, so OpenCV labels the components
-    in it as in the whole image: in the raster order of the first 2x2 block
-    of each (its block-based algorithms keep the image's block grid).
-    """
-    x, y, w, h = cv2.boundingRect(mask.view(np.uint8))
-    if w == 0:
-        return None
-    left, top = max(x - margin, 0) & ~1, max(y - margin, 0) & ~1
-    return np.s_[top:y + h + margin, left:x + w + margin]
 
 
 def _within(box, x: int, y: int, w: int, h: int):

@@ -28,6 +28,8 @@ import numpy as np
 from silpose.kernels import collapse, march
 from silpose.kernels.checks import bool_mask
 
+from .crop import box as mask_box
+
 #: Importance (px of boundary) above which a pixel counts as a skeleton point at
 #: all: 4-neighbours whose fronts start at neighbouring boundary pixels differ by
 #: at most one 8-connected step (sqrt 2) in ``U``.
@@ -137,7 +139,7 @@ def _drop_insignificant(mask: np.ndarray, threshold: float) -> np.ndarray:
     on the mask's box, padded with background.
     """
     kept = np.zeros_like(mask)
-    box = _box(mask)
+    box = mask_box(mask)
     if box is None:
         return kept
     padded = _padded(mask[box])
@@ -151,12 +153,6 @@ def _drop_insignificant(mask: np.ndarray, threshold: float) -> np.ndarray:
                          thickness=cv2.FILLED)
     kept[box] = padded[1:-1, 1:-1].view(bool)
     return kept
-
-
-def _box(mask: np.ndarray):
-    """Slices of the bounding box of ``mask``'s pixels, None when it has none."""
-    x, y, w, h = cv2.boundingRect(mask.view(np.uint8))
-    return np.s_[y:y + h, x:x + w] if w else None
 
 
 def _padded(crop: np.ndarray) -> np.ndarray:
@@ -200,7 +196,7 @@ def _smoothing(mask: np.ndarray, threshold: float):
     Box and stages are None when nothing is kept.
     """
     kept = _drop_insignificant(mask, threshold)
-    box = _box(kept)
+    box = mask_box(kept)
     if box is None:
         return kept, None, None
     return kept, box, _stages(_padded(kept[box]), threshold)

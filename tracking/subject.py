@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from silpose.engine import crop
 from silpose.engine.appearance import Appearance
 
 __all__ = ["SubjectConfig", "SubjectState", "SubjectTracker"]
@@ -289,7 +290,7 @@ class SubjectTracker:
         return blob | np.isin(labels, pieces) if pieces.size else blob
 
     def _seen(self, blob, image, *, update: bool, colours=None):
-        ys, xs = _pixels(blob)
+        ys, xs = crop.pixels(blob)
         centroid = np.array([xs.mean(), ys.mean()])
         if self._last is not None and self.state != "reacquired":
             self._motion = centroid - self._last[1]
@@ -341,7 +342,7 @@ class SubjectTracker:
         return moved
 
     def _predicted_centroid(self, expected):
-        ys, xs = _pixels(expected)
+        ys, xs = crop.pixels(expected)
         return np.array([xs.mean(), ys.mean()]) if xs.size else self._last[1] + self._motion
 
 
@@ -377,20 +378,6 @@ def _edges(box, shape: tuple) -> set:
 
 
 _EDGES = ("left", "top", "right", "bottom")
-
-
-def _pixels(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``np.nonzero(mask)``, searched in the mask's bounding box only (same pixels, same order).
-
-    Examples
-    --------
-    >>> mask = np.zeros((5, 6), bool); mask[1, 4] = mask[3, 2] = True
-    >>> [a.tolist() for a in _pixels(mask)] == [a.tolist() for a in np.nonzero(mask)]
-    True
-    """
-    x, y, w, h = cv2.boundingRect(np.ascontiguousarray(mask, dtype=bool).view(np.uint8))
-    ys, xs = np.nonzero(mask[y:y + h, x:x + w])
-    return ys + y, xs + x
 
 
 def _grown(mask: np.ndarray, radius: int) -> np.ndarray:

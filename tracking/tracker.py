@@ -46,6 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from silpose.engine import BodyModel, Camera, render_silhouette
+from silpose.engine import crop
 from silpose.engine.anatomy import ROOT_DOFS
 from silpose.engine.body_size import BodySize, estimate_body_size, scaled_body
 from silpose.engine.fit import FitResult, fit_batch, fit_frame
@@ -132,13 +133,9 @@ class Step:
 
 def _subject(mask: np.ndarray, state: SubjectState) -> Subject | None:
     """The :class:`Subject` record of the pixels the identity kept (None when lost or empty)."""
-    if state.bbox is None:
+    ys, xs = crop.pixels(mask)
+    if not xs.size or state.bbox is None:
         return None
-    x, y, w, h = state.bbox                      # the kept pixels' box
-    ys, xs = np.nonzero(mask[y:y + h, x:x + w])
-    if not xs.size:
-        return None
-    xs, ys = xs + x, ys + y
     overlap = int(round((state.overlap or 1.0) * xs.size))
     return Subject(0, int(xs.size), state.bbox, (float(xs.mean()), float(ys.mean())), overlap,
                    state.candidates, state.reason)

@@ -295,7 +295,6 @@ def views_rows(model: BodyModel, cam: Camera, quick: bool):
     cams = [Camera.look_at(centre + 4.0 * np.array([np.sin(a), 0.1, np.cos(a)]), centre, width=cam.width,
                            height=cam.height) for a in np.radians([0.0, 90.0, 180.0, 270.0])]
     views = [[lk.Observation(c, render_silhouette(model, truth, c)) for c in cams] for truth in poses]
-    cases = range(len(poses))
 
     def fit(i, members):
         default, fit_module.BATCH_MEMBERS = fit_module.BATCH_MEMBERS, members
@@ -305,10 +304,10 @@ def views_rows(model: BodyModel, cam: Camera, quick: bool):
             fit_module.BATCH_MEMBERS = default
         return res.params, res.energy
 
-    runs = {"silpose fit_frame, views batched": _Cycle(lambda i: fit(i, fit_module.BATCH_MEMBERS), len(cases)),
-            "silpose fit_frame, one view per batch": _Cycle(lambda i: fit(i, 1), len(cases))}
+    runs = {"silpose fit_frame, views batched": _Cycle(lambda i: fit(i, fit_module.BATCH_MEMBERS), len(poses)),
+            "silpose fit_frame, one view per batch": _Cycle(lambda i: fit(i, 1), len(poses))}
     rows = compare("fit", "fit_frame, 4 views", f"{model.n_nodes} nodes, 4 x {cam.width}x{cam.height}, "
-                   f"{len(cases)} frames, 8 iterations", runs, repeats=len(cases) * (1 if quick else 3))
+                   f"{len(poses)} frames, 8 iterations", runs, repeats=len(poses) * (1 if quick else 3))
     ours, peer = ([r for _, r in sorted(runs[row.impl].results.items())] for row in rows)
     rows[0].accuracy = {"same_fits": all(np.array_equal(a[0], b[0]) and a[1] == b[1] for a, b in zip(ours, peer))}
     return rows
