@@ -69,6 +69,11 @@ SIGMA = {"area": 0.05, "attraction": 1.0, "inside": 0.3, "explanation": 1.0}
 #: Exponent of D in the attraction term (1: the paper's eq. 10).
 ATTRACTION_POWER = 2
 
+#: Distance (pixels, in the view's ``pixel_scale``) beyond which a silhouette pixel's pull in the
+#: explanation term stops growing (Huber's loss): a speck of foreground or a ball beside the body
+#: pulls no harder than a missed limb of its size.
+EXPLANATION_HUBER = 10.0
+
 #: Front faces (counter-clockwise seen from outside) project clockwise in an
 #: image with y down, so eq. 2's shoelace is negative for them; this flips it.
 FRONT = -1.0
@@ -390,24 +395,37 @@ def inside(view: ModelView, obs: Observation, sigma: float) -> Term:
 
 # ----------------------------------------------------------------------------- explanation
 @_term
-def explanation(view: ModelView, obs: Observation, sigma: float, *, max_pixels: int = 4000) -> Term:
-    """Ours: (1/2σ²) (1/S_g) Σ_b |r_n(b) − b|²/s² over silhouette pixels b the model misses.
+def explanation(view: ModelView, obs: Observation, sigma: float, *, max_pixels: int = 4000,
+                huber: float | None = EXPLANATION_HUBER) -> Term:
+    """Ours: (1/2σ²) (1/S_g) Σ_b ρ(|r_n(b) − b|/s) over silhouette pixels b the model misses.
 
-    s is the observation's ``pixel_scale``.
+    s is the observation's ``pixel_scale``; ρ is Huber's loss, u² up to ``huber`` and
+    2·huber·u − huber² beyond (``huber=None``: u² everywhere). Beyond it a pixel's pull is
+    constant, so foreground that is not the person (specks, a ball beside the body) counts by
+    its area, not by the square of its distance.
 
     n(b) is the model node in front of the camera nearest to b (exact, sub-pixel:
     :func:`~silpose.kernels.nearest_points_batch` over the nodes' image points; among
     equidistant nodes the lowest-numbered). The gradient moves the model's visible
-    boundary towards the unexplained silhouette; Gauss–Newton H = Σ J_nᵀ J_n.
+    boundary towards the unexplained silhouette; Gauss–Newton H = Σ w_b J_nᵀ J_n with
+    Huber's weights w_b = min(1, huber/u) (iteratively reweighted least squares).
     At most ``max_pixels`` pixels are used (a regular subsample, reweighted).
     """
     node, missed, stride = view.nearest(obs.pixels, max_pixels)
     if node is None:
         return Term.zero(view.n_columns)
     r = view.projection.xy[node] - missed                         # (M, 2) residual vectors
-    g, H = yield np.repeat(node, 2), np.tile(np.eye(2), (node.size, 1)), r.ravel()  # rows x, y per pixel
-    w = _scale(sigma * obs.pixel_scale) * stride / obs.area
-    return Term(w * float((r**2).sum()), 2 * w * g, 2 * w * H)
+    u = np.hypot(r[:, 0], r[:, 1]) / obs.pixel_scale
+    if huber is None:
+        weight, rho = np.ones(u.shape), u * u
+    else:
+        weight, rho = huber / np.maximum(u, huber), np.where(u > huber, 2 * huber * u - huber**2, u * u)
+    root = np.repeat(np.sqrt(weight), 2)
+    g, H = yield (np.repeat(node, 2), np.tile(np.eye(2), (node.size, 1)) * root[:, None],
+                  r.ravel() * root)                                # rows x, y per pixel, weighted
+    w = _scale(sigma) * stride / obs.area
+    s2 = obs.pixel_scale**2
+    return Term(w * float(rho.sum()), 2 * w * g / s2, 2 * w * H / s2)
 
 
 TERMS = {"area": area, "attraction": attraction, "inside": inside, "explanation": explanation}

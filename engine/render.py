@@ -48,7 +48,34 @@ def render_silhouette(model: BodyModel, params, camera: Camera) -> np.ndarray:
     >>> mask.shape, bool(mask[12, 16]), bool(mask[0, 0])
     ((24, 32), True, False)
     """
-    return rasterize_model(model, params, camera).mask
+    return render_silhouettes(model, params, [camera])[0]
+
+
+def render_silhouettes(model: BodyModel, params, cameras) -> list[np.ndarray]:
+    """:func:`render_silhouette` in each of ``cameras``: the mesh placed once, and the cameras of
+    one image size and near plane rasterised in one launch.
+
+    Examples
+    --------
+    >>> from silpose.engine import BodyModel, Camera
+    >>> model = BodyModel.default(rings=6, segments=8)
+    >>> cams = [Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=32, height=24),
+    ...         Camera.look_at((4.0, 1.0, 0), (0, 0.9, 0), width=40, height=30)]
+    >>> [m.shape for m in render_silhouettes(model, model.rest_pose(), cams)]
+    [(24, 32), (30, 40)]
+    """
+    vertices = model.mesh(model.check(params)).vertices
+    out = [None] * len(cameras)
+    kinds: dict = {}
+    for v, cam in enumerate(cameras):
+        kinds.setdefault((cam.shape, cam.near), []).append(v)
+    for (shape, near), views in kinds.items():
+        projections = [cameras[v].project(vertices) for v in views]
+        rasters = rasterize(np.stack([p.xy for p in projections]), np.stack([p.depth for p in projections]),
+                            model.triangles, shape, near=near, cull=1)
+        for v, raster in zip(views, rasters):
+            out[v] = raster.mask
+    return out
 
 
 def draw_model(model: BodyModel, params, camera: Camera, background=None) -> np.ndarray:

@@ -221,7 +221,7 @@ def open_run(source, *, frames: int | None = None, start: int = 0, init=None, ca
     if roi is not None:
         _check_roi(roi, source.size)
         roi = tuple(int(v) for v in roi)
-    model = model or default_body(roi)
+    model = model or default_body(roi, len(getattr(source, "cameras", None) or [None]))
     calibration = None
     if camera is None and getattr(source, "camera", None) is None and not getattr(source, "cameras", None):
         extractors, background_note = _extractors(source, background, config, 1)

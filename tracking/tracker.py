@@ -45,7 +45,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from silpose.engine import BodyModel, Camera, render_silhouette
+from silpose.engine import BodyModel, Camera, render_silhouettes
 from silpose.engine import crop
 from silpose.engine.anatomy import ROOT_DOFS
 from silpose.engine.body_size import BodySize, estimate_body_size, scaled_body
@@ -78,7 +78,7 @@ class TrackerConfig:
     iou_drop: float = 0.12                  #: ... IoU of the track (the running median of its good frames)
     retry_iou: float = 0.88                 #: below this IoU and ``retry_drop`` under the usual one,
     retry_drop: float = 0.03                #: ... the search is tried too (the best fit wins)
-    energy_jump: float = 4.0                #: a fit above this × the running median energy has failed
+    energy_jump: float = 4.0                #: a fit above this × the running median energy, and weak, has failed
     energy_window: int = 15                 #: good frames in the running medians
     search_hypotheses: int = 32             #: hypotheses per round of a weak frame's search
     search_rounds: int = 1                  #: its rounds (a second doubled the cost for no IoU on real footage)
@@ -215,7 +215,7 @@ class Tracker:
 
         tracking = bool(self.good)
         prediction = self.predict(index) if tracking else None
-        priors = [render_silhouette(self.model, prediction, cam) if tracking else None for cam in self.cameras]
+        priors = render_silhouettes(self.model, prediction, self.cameras) if tracking else [None] * len(self.cameras)
         lap("predict")
         raws, subjects, identities = self._extract(images, priors, masks)
         lap("extract")
@@ -383,7 +383,10 @@ class Tracker:
     def failed(self, res: FitResult) -> bool:
         """A non-finite fit, an IoU below ``min_iou``, or below both ``iou_threshold`` and
         ``iou_drop`` under the track's usual IoU (:meth:`usual_iou`), or an energy over
-        ``energy_jump`` × the running median.
+        ``energy_jump`` × the running median with an IoU under the search's bar (:meth:`weak`).
+        The energies of a clean silhouette are small (the demo's about 0.3), so that a fit a
+        little off, still at the usual IoU, can be four times the median: the demo's turning
+        walker had two such frames at IoU 0.885 against a usual 0.9.
 
         Examples
         --------
@@ -400,6 +403,9 @@ class Tracker:
         >>> tr.lose(); tr.ious.extend([0.7, 0.72, 0.68, 0.7, 0.69])   # real footage: 0.7 is usual
         >>> tr.failed(fit(0.65)), tr.failed(fit(0.5))
         (False, True)
+        >>> tr.lose(); tr.ious.extend([0.9] * 5); tr.energies.extend([0.2] * 5)   # energy 1.0: a jump
+        >>> tr.failed(fit(0.89)), tr.failed(fit(0.85))    # ... at the usual IoU, and under the bar
+        (False, True)
         """
         cfg = self.config
         if not (np.isfinite(res.energy) and np.isfinite(res.iou)) or res.iou < cfg.min_iou:
@@ -408,16 +414,18 @@ class Tracker:
         floor = cfg.min_iou if usual is None else min(cfg.iou_threshold, usual - cfg.iou_drop)
         if res.iou < floor:
             return True
-        if len(self.energies) >= 3:
-            return res.energy > cfg.energy_jump * max(statistics.median(self.energies), 1e-9)
+        if len(self.energies) >= 3 and res.energy > cfg.energy_jump * max(statistics.median(self.energies), 1e-9):
+            return res.iou < self._search_bar()
         return False
+
+    def _search_bar(self) -> float:
+        """``retry_iou``, or ``retry_drop`` under the usual IoU where that is lower."""
+        usual = self.usual_iou()
+        return self.config.retry_iou if usual is None else min(self.config.retry_iou, usual - self.config.retry_drop)
 
     def weak(self, res: FitResult) -> bool:
         """Failed, or an IoU below ``retry_iou`` and ``retry_drop`` under the usual IoU: worth a search."""
-        usual = self.usual_iou()
-        bar = self.config.retry_iou if usual is None else min(self.config.retry_iou,
-                                                              usual - self.config.retry_drop)
-        return self.failed(res) or res.iou < bar
+        return self.failed(res) or res.iou < self._search_bar()
 
     def prefer(self, first: FitResult, found: FitResult) -> FitResult:
         """The search's fit if it explains the silhouette ``search_margin`` better (IoU) than the

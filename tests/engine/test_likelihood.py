@@ -88,20 +88,56 @@ def test_area_measures_agree_with_pixel_count_and_shoelace(scene):
         (pixels - obs.area) ** 2 / (2 * 0.05**2 * obs.area**2))
 
 
-def test_explanation_gradient_and_zero_at_truth(scene):
+@pytest.mark.parametrize("huber", [lk.EXPLANATION_HUBER, None])
+def test_explanation_gradient_and_zero_at_truth(scene, huber):
     model, cam, obs, x = scene
     cols = np.flatnonzero(model.estimated)
     view = lk.view_model(model, x, cam, cols)
-    term = lk.explanation(view, obs, 2.0)
+    term = lk.explanation(view, obs, 2.0, huber=huber)
     assert term.energy > 0
     mask = view.raster.mask
 
     def same(y):
         return np.array_equal(lk.view_model(model, y, cam, cols).raster.mask, mask)
 
-    n = _fd_check(model, cam, obs, x, lambda y: lk.explanation(lk.view_model(model, y, cam, cols), obs, 2.0).energy,
+    n = _fd_check(model, cam, obs, x,
+                  lambda y: lk.explanation(lk.view_model(model, y, cam, cols), obs, 2.0, huber=huber).energy,
                   term.gradient, cols, same_state=same)
     assert n >= 0.5 * cols.size
+
+
+def _speck_scene(scene, away: int):
+    """The truth's silhouette with a 5 x 5 speck of foreground ``away`` pixels right of the body."""
+    model, cam, obs, _ = scene
+    truth = model.pose(l_elbow=0.8, r_shoulder_z=0.9, l_hip_x=0.4, l_knee=0.5, root_ry=0.3)
+    mask = obs.silhouette.copy()
+    ys, xs = np.nonzero(mask)
+    row, col = int(ys.mean()), xs.max() + away
+    mask[row:row + 5, col:col + 5] = True
+    return lk.view_model(model, truth, cam), lk.Observation(cam, mask)
+
+
+def test_explanation_is_huber_of_the_distance_to_the_nearest_node(scene):
+    """Against a brute-force nearest node: every missed pixel's Huber loss, summed and weighted."""
+    view, obs = _speck_scene(scene, 30)
+    front = np.flatnonzero(view.projection.in_front)
+    px = obs.pixels
+    missed = px[~view.raster.mask[px[:, 1], px[:, 0]]]
+    d = np.sqrt(((missed[:, None, :] - view.projection.xy[front][None]) ** 2).sum(-1)).min(1)
+    assert (d > 3 * lk.EXPLANATION_HUBER).any()                # the speck is far beyond the threshold
+    k = lk.EXPLANATION_HUBER
+    rho = np.where(d > k, 2 * k * d - k * k, d * d)
+    sigma = 2.0
+    expected = rho.sum() / (2 * sigma**2 * obs.area)
+    assert lk.explanation(view, obs, sigma, max_pixels=10**6).energy == pytest.approx(expected, rel=1e-9)
+
+
+def test_a_far_speck_weighs_by_its_distance_not_its_square(scene):
+    """Huber: a speck twice as far costs about twice as much; squared, about four times."""
+    near, far = _speck_scene(scene, 40), _speck_scene(scene, 80)
+    for huber, low, high in ((lk.EXPLANATION_HUBER, 1.8, 2.2), (None, 3.5, 4.5)):
+        ratio = (lk.explanation(*far, 2.0, huber=huber).energy / lk.explanation(*near, 2.0, huber=huber).energy)
+        assert low < ratio < high, (huber, ratio)
 
 
 def test_terms_vanish_or_are_small_at_the_truth(scene):
@@ -166,8 +202,8 @@ def test_pixel_scale_divides_the_distance_residuals(scene):
     cols = np.flatnonzero(model.estimated)
     view = lk.view_model(model, x, cam, cols)
     scaled = lk.Observation(cam, obs.silhouette, pixel_scale=2.0)
-    for name, power in (("attraction", 2), ("explanation", 2), ("area", 0)):
-        one, two = (lk.TERMS[name](view, o, lk.SIGMA[name]) for o in (obs, scaled))
+    for name, power, options in (("attraction", 2, {}), ("explanation", 2, {"huber": None}), ("area", 0, {})):
+        one, two = (lk.TERMS[name](view, o, lk.SIGMA[name], **options) for o in (obs, scaled))
         assert two.energy == pytest.approx(one.energy / 2 ** power, rel=1e-12)
         np.testing.assert_allclose(two.gradient, one.gradient / 2 ** power, rtol=1e-12, atol=1e-15)
     paper = [lk.attraction(view, o, 1.0, power=1).energy for o in (obs, scaled)]

@@ -103,7 +103,9 @@ def test_failure_detection():
     assert not tr.failed(fit(0.65)) and tr.failed(fit(0.5)) and not tr.weak(fit(0.69))
     assert tr.failed(fit(float("nan"))) and tr.failed(fit(0.9, float("nan")))
     tr.energies.extend([1.0, 1.2, 0.9])
-    assert tr.failed(fit(0.9, energy=4.5)) and not tr.failed(fit(0.9, energy=3.0))
+    # an energy jump fails a fit that is weak too (under the usual 0.7 - 0.03), not one at the usual IoU
+    assert tr.failed(fit(0.6, energy=4.5)) and not tr.failed(fit(0.6, energy=3.0))
+    assert not tr.failed(fit(0.9, energy=4.5))
 
 
 def test_pose_errors_vanish_at_the_truth_only():
