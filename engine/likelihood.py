@@ -124,11 +124,12 @@ class _Batch:
     """What the terms need of every member of a batch of views, computed at the first member's
     request for all the members seen by the same camera (which share its silhouette's fields):
     fields sampled at the in-front nodes (one launch per field), the nodes nearest the pixels the
-    model misses (one launch per camera)."""
+    model misses (one launch for every camera whose pixels it knows)."""
 
     def __init__(self, xy, front, rasters, seen_by):
         self.xy, self.front, self.rasters = xy, front, rasters   # (B, N, 2) image points, (B, N) in front
         self.seen_by = seen_by                                   # (B,) which camera sees each member
+        self.pixels = {}      # camera → its silhouette's pixels, where known (:func:`evaluate_batch`)
         self._done = {}
 
     def _members(self, member: int) -> np.ndarray:
@@ -159,13 +160,17 @@ class _Batch:
 
     def nearest(self, pixels, max_pixels: int, member: int):
         """Per member of ``member``'s camera ``(nodes, missed, stride)`` of :meth:`ModelView.nearest`
-        (``nodes`` None where no pixel is missed or no node is in front; a dict by member)."""
-        key = ("nearest", id(pixels), max_pixels, self.seen_by[member])
+        (``nodes`` None where no pixel is missed or no node is in front; a dict by member). Answered in
+        one launch with every other camera whose pixels :attr:`pixels` knows."""
+        camera = self.seen_by[member]
+        key = ("nearest", id(pixels), max_pixels, camera)
         if key not in self._done:
+            cameras = {camera: pixels, **{c: p for c, p in self.pixels.items() if c != camera
+                                          and ("nearest", id(p), max_pixels, c) not in self._done}}
             out, asked = {}, []
-            for m in self._members(member):
-                raster = self.rasters[m]
-                missed = pixels[~raster.covers(pixels[:, 0], pixels[:, 1])]
+            for m in np.flatnonzero(np.isin(self.seen_by, list(cameras))):
+                seen = cameras[self.seen_by[m]]
+                missed = seen[~self.rasters[m].covers(seen[:, 0], seen[:, 1])]
                 nodes = np.flatnonzero(self.front[m])
                 stride = max(1, int(np.ceil(len(missed) / max_pixels)))
                 out[m] = (nodes, missed[::stride], stride)
@@ -176,7 +181,9 @@ class _Batch:
             for m, (index, _) in zip(asked, answers):
                 out[m] = (out[m][0][index], out[m][1], out[m][2])
             answered = set(asked)
-            self._done[key] = (pixels, {m: o if m in answered else (None, *o[1:]) for m, o in out.items()})
+            for c, seen in cameras.items():
+                self._done[("nearest", id(seen), max_pixels, c)] = (seen, {
+                    m: o if m in answered else (None, *o[1:]) for m, o in out.items() if self.seen_by[m] == c})
         return self._done[key][1]
 
 
@@ -261,6 +268,9 @@ def evaluate_batch(views, obs, terms: dict) -> list[dict[str, Term]]:
     """
     names = list(terms)
     observations = list(obs) if isinstance(obs, (list, tuple)) else [obs] * len(views)
+    if "explanation" in terms:                  # every camera's pixels: their nearest nodes in one launch
+        for view, o in zip(views, observations):
+            view.batch.pixels.setdefault(view.batch.seen_by[view.member], o.pixels)
     steps = [[TERMS[name].steps(view, o, sigma, **options) for name, (sigma, options) in terms.items()]
              for view, o in zip(views, observations)]
     return [dict(zip(names, t)) for t in _run(views, steps)]
