@@ -32,8 +32,24 @@ def rasterize_nodes(model: BodyModel, xy, depth, camera: Camera) -> Raster:
 
 def rasterize_model(model: BodyModel, params, camera: Camera) -> Raster:
     """The model's z-buffer and triangle-id buffer in ``camera``."""
-    proj = camera.project(model.mesh(model.check(params)).vertices)
-    return rasterize_nodes(model, proj.xy, proj.depth, camera)
+    return rasterize_views(model, params, [camera])[0]
+
+
+def rasterize_views(model: BodyModel, params, cameras) -> list[Raster]:
+    """:func:`rasterize_model` in each of ``cameras``: the mesh placed once, and the cameras of one
+    image size and near plane rasterised in one launch."""
+    vertices = model.mesh(model.check(params)).vertices
+    out = [None] * len(cameras)
+    kinds: dict = {}
+    for v, cam in enumerate(cameras):
+        kinds.setdefault((cam.shape, cam.near), []).append(v)
+    for views in kinds.values():
+        projections = [cameras[v].project(vertices) for v in views]
+        rasters = rasterize_nodes(model, np.stack([p.xy for p in projections]),
+                                  np.stack([p.depth for p in projections]), cameras[views[0]])
+        for v, raster in zip(views, rasters):
+            out[v] = raster
+    return out
 
 
 def render_silhouette(model: BodyModel, params, camera: Camera) -> np.ndarray:
@@ -48,12 +64,12 @@ def render_silhouette(model: BodyModel, params, camera: Camera) -> np.ndarray:
     >>> mask.shape, bool(mask[12, 16]), bool(mask[0, 0])
     ((24, 32), True, False)
     """
-    return render_silhouettes(model, params, [camera])[0]
+    return rasterize_model(model, params, camera).mask
 
 
 def render_silhouettes(model: BodyModel, params, cameras) -> list[np.ndarray]:
-    """:func:`render_silhouette` in each of ``cameras``: the mesh placed once, and the cameras of
-    one image size and near plane rasterised in one launch.
+    """:func:`render_silhouette` in each of ``cameras`` (:func:`rasterize_views`: one launch per
+    image size).
 
     Examples
     --------
@@ -64,18 +80,7 @@ def render_silhouettes(model: BodyModel, params, cameras) -> list[np.ndarray]:
     >>> [m.shape for m in render_silhouettes(model, model.rest_pose(), cams)]
     [(24, 32), (30, 40)]
     """
-    vertices = model.mesh(model.check(params)).vertices
-    out = [None] * len(cameras)
-    kinds: dict = {}
-    for v, cam in enumerate(cameras):
-        kinds.setdefault((cam.shape, cam.near), []).append(v)
-    for (shape, near), views in kinds.items():
-        projections = [cameras[v].project(vertices) for v in views]
-        rasters = rasterize(np.stack([p.xy for p in projections]), np.stack([p.depth for p in projections]),
-                            model.triangles, shape, near=near, cull=1)
-        for v, raster in zip(views, rasters):
-            out[v] = raster.mask
-    return out
+    return [raster.mask for raster in rasterize_views(model, params, cameras)]
 
 
 def draw_model(model: BodyModel, params, camera: Camera, background=None) -> np.ndarray:

@@ -44,6 +44,6 @@ def default_body(roi=None, views: int = 1) -> BodyModel:
     >>> default_body().rings, default_body((250, 214, 40, 100)).rings, default_body(views=4).rings
     (15, 8, 8)
     """
-    if roi is not None and roi[3] < FINE_MESH_PX or views > 1:
+    if (roi is not None and roi[3] < FINE_MESH_PX) or views > 1:
         return BodyModel.default(rings=8, segments=12)
     return BodyModel.default()

@@ -159,13 +159,15 @@ def test_views_split_into_batches_of_a_few_members_give_the_same_fits(model, cam
 
 def test_silhouettes_rendered_together_equal_each_camera_alone(model, camera, scene):
     from silpose.engine import render_silhouettes
-    from silpose.engine.render import rasterize_model
+    from silpose.kernels import rasterize
 
     truth, _ = scene
     cams = [camera, Camera.look_at((3.5, 1.4, 2.0), (0, 0.9, 0), width=camera.width, height=camera.height),
             Camera.look_at((-3.0, 1.0, -2.5), (0, 0.9, 0), width=48, height=40)]   # two sizes
     masks = render_silhouettes(model, truth, cams)
+    vertices = model.mesh(truth).vertices
     for mask, cam in zip(masks, cams):
-        alone = rasterize_model(model, truth, cam).mask
+        proj = cam.project(vertices)        # one placement alone, every triangle drawn
+        alone = rasterize(proj.xy, proj.depth, model.triangles, cam.shape, near=cam.near).mask
         assert mask.shape == cam.shape and mask.any()
         np.testing.assert_array_equal(mask, alone)
