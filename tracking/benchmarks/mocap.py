@@ -63,20 +63,60 @@ def score(source, path, frames: int, config=None) -> tuple[dict, str]:
     return acc, note
 
 
-def rows(clips=CLIPS, views=VIEWS, frames: int = 60, config=None) -> list[Row]:
-    """One row per clip and view count, each a fresh tracking run of ``frames`` frames
-    (with the tracker's ``config``, default :class:`~silpose.tracking.tracker.TrackerConfig`)."""
+def rows(clips=CLIPS, views=VIEWS, frames: int = 60, config=None, subjects=(0,)) -> list[Row]:
+    """One row per clip, view count and subject, each a fresh tracking run of ``frames`` frames
+    (with the tracker's ``config``, default :class:`~silpose.tracking.tracker.TrackerConfig`).
+
+    ``subjects`` are seeds of :class:`~silpose.tracking.mocap.MocapSource`: each another body
+    and other noise. A track is chaotic (a change that leaves most clips alone moves one by tens
+    of millimetres), so comparisons want several subjects (:func:`subjects_table`).
+    """
     from silpose.tracking.mocap import MocapSource
 
     out = []
     with tempfile.TemporaryDirectory() as tmp:
         for clip in clips:
             for n_views in views:
-                source = MocapSource(clip, n_views, frames=frames)
-                acc, note = score(source, Path(tmp) / f"{clip}-{n_views}.mcap", frames, config)
-                out.append(Row("mocap", clip, "silpose", f"{n_views} view{'s' * (n_views > 1)}, {len(source)} "
-                               f"frames {source.size[0]}x{source.size[1]}", accuracy=acc, note=note))
+                for subject in subjects:
+                    source = MocapSource(clip, n_views, frames=frames, seed=subject)
+                    acc, note = score(source, Path(tmp) / f"{clip}-{n_views}-{subject}.mcap", frames, config)
+                    acc["subject"] = int(subject)
+                    out.append(Row("mocap", clip, "silpose", f"{n_views} view{'s' * (n_views > 1)}, {len(source)} "
+                                   f"frames {source.size[0]}x{source.size[1]}", accuracy=acc, note=note))
     return out
+
+
+def subjects_table(results: list[Row]) -> str:
+    """MPJPE (mm) per clip and subject, with the mean over subjects, one table per view count,
+    and a last row of the means over the clips.
+
+    Examples
+    --------
+    >>> from silpose.tracking.bench import Row
+    >>> found = [Row("mocap", clip, "silpose", "4 views, 60 frames 640x480", accuracy={"mpjpe_mm": mm, "subject": k})
+    ...          for clip, k, mm in (("walk", 0, 20.0), ("walk", 1, 30.0), ("run", 0, 50.0), ("run", 1, 70.0))]
+    >>> print(subjects_table(found))
+    | 4 views | subject 0 | subject 1 | mean |
+    |---|---|---|---|
+    | walk | 20.0 | 30.0 | 25.0 |
+    | run | 50.0 | 70.0 | 60.0 |
+    | mean | 35.0 | 50.0 | 42.5 |
+    """
+    lines = []
+    for views in dict.fromkeys(r.size.split(",")[0] for r in results):
+        mine = [r for r in results if r.size.split(",")[0] == views]
+        subjects = sorted({r.accuracy["subject"] for r in mine})
+        clips = list(dict.fromkeys(r.task for r in mine))
+        mm = {(r.task, r.accuracy["subject"]): r.accuracy["mpjpe_mm"] for r in mine}
+        grid = np.array([[mm.get((c, k), np.nan) for k in subjects] for c in clips])
+        lines += [f"| {views} | " + " | ".join(f"subject {k}" for k in subjects) + " | mean |",
+                  "|---|" + "---|" * (len(subjects) + 1)]
+        for clip, row in zip(clips, grid):
+            lines.append(f"| {clip} | " + " | ".join(f"{v:.1f}" for v in row) + f" | {np.mean(row):.1f} |")
+        means = grid.mean(axis=0)
+        lines.append("| mean | " + " | ".join(f"{v:.1f}" for v in means) + f" | {grid.mean():.1f} |")
+        lines.append("")
+    return "\n".join(lines).rstrip()
 
 
 @suite("mocap", opt_in=True)
@@ -90,7 +130,8 @@ def table(results: list[Row]) -> str:
             "unrecovered", "drift", "fps")
     lines = ["| clip | views, frames | " + " | ".join(keys) + " |", "|---|---|" + "---|" * len(keys)]
     for r in results:
-        lines.append(f"| {r.task} | {r.size.split(' 640')[0]} | "
+        subject = r.accuracy.get("subject", 0)
+        lines.append(f"| {r.task} | {r.size.split(' 640')[0]}{f', subject {subject}' if subject else ''} | "
                      + " | ".join(str(r.accuracy.get(k, "–")) for k in keys) + " |")
     return "\n".join(lines)
 
@@ -104,6 +145,7 @@ if __name__ == "__main__":  # python -m silpose.tracking.benchmarks.mocap --view
     parser.add_argument("--clips", default=",".join(CLIPS))
     parser.add_argument("--views", default="1,4")
     parser.add_argument("--frames", type=int, default=60)
+    parser.add_argument("--subjects", default="0", help="seeds of the subjects played, e.g. 0,1,2,3")
     parser.add_argument("--json", metavar="FILE")
     parser.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
                         help="a TrackerConfig field for an ablation (a Python literal), e.g. reference=False")
@@ -113,7 +155,10 @@ if __name__ == "__main__":  # python -m silpose.tracking.benchmarks.mocap --view
     from silpose.tracking.tracker import TrackerConfig
 
     config = TrackerConfig(**{k: ast.literal_eval(v) for k, v in (s.split("=", 1) for s in args.set)})
-    found = rows(args.clips.split(","), [int(v) for v in args.views.split(",")], args.frames, config)
+    found = rows(args.clips.split(","), [int(v) for v in args.views.split(",")], args.frames, config,
+                 [int(v) for v in args.subjects.split(",")])
     print(table(found))
+    print()
+    print(subjects_table(found))
     if args.json:
         Path(args.json).write_text(json.dumps([asdict(r) for r in found], indent=1))
