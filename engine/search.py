@@ -10,7 +10,9 @@ To these it adds the discrete ambiguities of one view: each limb mirrored in
 depth about its joint's camera ray (its end on the same ray, at the limb's
 length from the joint), which a silhouette cannot tell apart, and the whole
 body turned about the vertical (which way a silhouette faces is as hard to
-tell, and a fit following a turning person can bury the turn in its twists). All
+tell, and a fit following a turning person can bury the turn in its twists), and
+the body's mirror image (:func:`mirror_pose`: turned about, each limb where its
+opposite was), which silhouettes in every view hardly tell apart. All
 hypotheses are refined together by :func:`~silpose.engine.fit.fit_batch`; the
 best by energy seeds the next round.
 
@@ -56,7 +58,7 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
         As :func:`~silpose.engine.fit.fit_frame`.
     hypotheses : int
         Starts per round: the current best turned about the vertical by each
-        of ``turns`` (:func:`heading_turns`), its kinematic flips (one per
+        of ``turns`` (:func:`heading_turns`), its mirror image (:func:`mirror_pose`), its kinematic flips (one per
         limb whose flip moves its end by more than 2 cm), the rest drawn from
         N(x*, scale² H⁻¹). All are fitted together for ``screen_iterations``
         on a coarser mesh of the same body (:func:`screening_model`) in the
@@ -127,7 +129,7 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
     cols = options.get("columns")
     turns = (TURNS_DEG if len(cams) == 1 else ()) if turns is None else turns
     for _ in range(rounds if np.isfinite(best.energy) else 0):
-        starts = heading_turns(model, best.params, turns)
+        starts = heading_turns(model, best.params, turns) + [mirror_pose(model, best.params)]
         starts += kinematic_flips(model, best.params, cams[0].center) if flips else []
         starts = starts[:hypotheses]
         n = hypotheses - len(starts)
@@ -260,6 +262,51 @@ def heading_turns(model: BodyModel, params, turns_deg, *, untwist: bool = True) 
             x[twists] = 0.0
         out.append(np.clip(x, lo, hi))
     return out
+
+
+def mirror_pose(model: BodyModel, params, *, iterations: int = 8) -> np.ndarray:
+    """The body turned about the vertical through its root by 180°, each part's joint where the
+    opposite part's joint was (left for right): the mirror image of the pose, within the limits.
+
+    A body nearly symmetric front to back and left to right casts about the same
+    silhouette in every view in either pose; what tells them apart are the feet,
+    and the knees and elbows, which bend one way only. A track that lost the
+    person can start again in the mirror (the four-view mocap's dance_a, second
+    subject: 52 % of its frames, 276 mm). The angles are found by Gauss–Newton on
+    the joints' positions from the start with the left and right angles exchanged;
+    a joint whose limits forbid the mirror stays as near as they allow (a hinge
+    bends one way: the default body's wrists and ankles end 2 cm off).
+
+    Examples
+    --------
+    >>> model = BodyModel.default(rings=6, segments=8)
+    >>> x = model.pose(l_shoulder_z=0.6, r_hip_x=0.4, lumbar_z=0.1)
+    >>> y = mirror_pose(model, x)
+    >>> swap = [model.part_index[_opposite(p.name)] for p in model.parts]
+    >>> float(np.abs(model.kinematics(y).origin - model.kinematics(x).origin[swap]).max()) < 0.03   # metres
+    True
+    """
+    x0 = np.asarray(params, dtype=np.float64)
+    lo, hi = model.limits
+    target = model.kinematics(x0).origin[[model.part_index[_opposite(p.name)] for p in model.parts]]
+    x = x0.copy()
+    for name, i in model.index.items():
+        if name.startswith(("l_", "r_")) and model.joint_mask[i]:
+            x[i] = x0[model.index[_opposite(name)]]
+    x[model.index["root_ry"]] += np.pi
+    cols = np.array([i for i in np.flatnonzero(model.joint_mask) if i >= 3])   # every angle, not the position
+    parts = np.arange(1, len(model.parts))
+    for _ in range(iterations):
+        kin = model.kinematics(x)
+        r = (kin.origin[parts] - target[parts]).ravel()
+        J = model.point_jacobians(kin, kin.origin[parts], parts, cols).reshape(-1, cols.size)
+        x[cols] = np.clip(x[cols] - np.linalg.lstsq(J, r, rcond=None)[0], lo[cols], hi[cols])
+    return x
+
+
+def _opposite(name: str) -> str:
+    """``l_...`` for ``r_...`` and back; any other name is its own."""
+    return {"l_": "r_", "r_": "l_"}.get(name[:2], name[:2]) + name[2:]
 
 
 def limbs(model: BodyModel) -> list[tuple[int, int]]:

@@ -8,7 +8,7 @@ from silpose.engine.observation import Observation
 from scipy.spatial.transform import Rotation
 
 from silpose.engine.search import (chain_parameters, covariance_samples, half_resolution, heading_turns,
-                                   kinematic_flips, limbs)
+                                   kinematic_flips, limbs, mirror_pose)
 
 
 def test_a_flipped_limb_keeps_its_image_and_length(model, camera):
@@ -50,6 +50,29 @@ def test_a_turn_rotates_the_untwisted_body_about_the_vertical_through_its_root(m
     assert y[model.index["l_elbow"]] == 0.5
     (kept,) = heading_turns(model, twisted, (60.0,), untwist=False)
     assert kept[model.index["lumbar_y"]] == 0.3
+
+
+def test_the_mirror_puts_each_joint_where_its_opposite_was_and_casts_the_same_silhouettes(model):
+    """Turned about, left for right: every joint (but the hinged wrists and ankles, 3 cm) within
+    1 cm of its opposite's, the heading turned by π, and about the same silhouette in four views
+    around the body; the knee bent forward is what tells them apart (its mirror must bend back)."""
+    x = model.pose(root_ry=0.4, l_shoulder_z=0.7, r_shoulder_x=0.6, l_hip_x=0.4, r_hip_x=-0.2, lumbar_z=0.1)
+    y = mirror_pose(model, x)
+    lo, hi = model.limits
+    assert np.all(y >= lo) and np.all(y <= hi)
+    assert (y[model.index["root_ry"]] - x[model.index["root_ry"]]) % (2 * np.pi) == pytest.approx(np.pi, abs=0.05)
+    names = [p.name for p in model.parts]
+    opposite = [names.index({"l_": "r_", "r_": "l_"}.get(n[:2], n[:2]) + n[2:]) for n in names]
+    gap = np.linalg.norm(model.kinematics(y).origin - model.kinematics(x).origin[opposite], axis=1)
+    hinged = [names.index(n) for n in ("l_hand", "r_hand", "l_foot", "r_foot")]
+    assert np.delete(gap, hinged).max() < 0.01 and gap.max() < 0.03
+    ring = [Camera.look_at((4 * np.sin(a), 1.0, 4 * np.cos(a)), (0, 0.9, 0), width=240, height=180)
+            for a in np.linspace(0, 2 * np.pi, 4, endpoint=False)]
+    assert min(iou(render_silhouette(model, x, c), render_silhouette(model, y, c)) for c in ring) > 0.85
+    bent = model.pose(l_hip_x=0.9, l_knee=1.2)
+    worst = min(iou(render_silhouette(model, bent, c), render_silhouette(model, mirror_pose(model, bent), c))
+                for c in ring)
+    assert worst < 0.85
 
 
 def test_covariance_samples_follow_the_inverse_hessian(model, camera):
