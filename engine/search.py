@@ -10,9 +10,10 @@ To these it adds the discrete ambiguities of one view: each limb mirrored in
 depth about its joint's camera ray (its end on the same ray, at the limb's
 length from the joint), which a silhouette cannot tell apart, and the whole
 body turned about the vertical (which way a silhouette faces is as hard to
-tell, and a fit following a turning person can bury the turn in its twists), and
-the body's mirror image (:func:`mirror_pose`: turned about, each limb where its
-opposite was), which silhouettes in every view hardly tell apart. All
+tell, and a fit following a turning person can bury the turn in its twists). In
+several views it adds the body's mirror image (:func:`mirror_pose`:
+turned about, each limb where its opposite was), whose silhouettes differ in
+every view only by the feet and which way the knees and elbows bend. All
 hypotheses are refined together by :func:`~silpose.engine.fit.fit_batch`; the
 best by energy seeds the next round.
 
@@ -47,8 +48,9 @@ TURNS_DEG = (-90.0, -60.0, -30.0, 30.0, 60.0, 90.0, 180.0)
 
 
 def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int = 64, rounds: int = 6,
-                 scale: float = SCALE, flips: bool = True, turns=None, screen_iterations: int = 3,
-                 keep: int | None = None, refine_iterations: int = 10, patience: int = 1, seed=0,
+                 scale: float = SCALE, flips: bool = True, turns=None, mirror: bool | None = None,
+                 screen_iterations: int = 3, keep: int | None = None, refine_iterations: int = 10,
+                 patience: int = 1, seed=0,
                  **options) -> FitResult:
     """Fit from ``init``, then search around the optimum with ``hypotheses`` starts per round.
 
@@ -58,7 +60,7 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
         As :func:`~silpose.engine.fit.fit_frame`.
     hypotheses : int
         Starts per round: the current best turned about the vertical by each
-        of ``turns`` (:func:`heading_turns`), its mirror image (:func:`mirror_pose`), its kinematic flips (one per
+        of ``turns`` (:func:`heading_turns`), its ``mirror`` image, its kinematic flips (one per
         limb whose flip moves its end by more than 2 cm), the rest drawn from
         N(x*, scale² H⁻¹). All are fitted together for ``screen_iterations``
         on a coarser mesh of the same body (:func:`screening_model`) in the
@@ -72,6 +74,14 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
         there), later the best other minimum of the last round. A round that
         finds nothing better than the best so far doubles the spread of the
         next; ``patience`` such rounds in a row end the search.
+    mirror : bool, optional
+        Include the body's mirror image (:func:`mirror_pose`). By default in
+        several views only: there the knees, elbows and feet tell it from the
+        pose (mocap, four views, four subjects: 51.7 mm on average without it,
+        43.7 with it; dance_a's subject 3, restarted in the mirror, 276 and
+        72 mm); in one view they hardly do, and the search took the mirror for
+        small gains in energy (eight clips, two subjects: 268 mm without it, 282
+        with it).
     scale : float
         Inflation of the sampling standard deviations (steps capped at
         :data:`MAX_TURN` radians per angle and :data:`MAX_SHIFT` m for the root).
@@ -128,8 +138,9 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
     tried, found, other, spread, stale = 1, [best], start, scale, 0
     cols = options.get("columns")
     turns = (TURNS_DEG if len(cams) == 1 else ()) if turns is None else turns
+    mirror = len(cams) > 1 if mirror is None else mirror
     for _ in range(rounds if np.isfinite(best.energy) else 0):
-        starts = heading_turns(model, best.params, turns) + [mirror_pose(model, best.params)]
+        starts = heading_turns(model, best.params, turns) + ([mirror_pose(model, best.params)] if mirror else [])
         starts += kinematic_flips(model, best.params, cams[0].center) if flips else []
         starts = starts[:hypotheses]
         n = hypotheses - len(starts)
@@ -271,8 +282,8 @@ def mirror_pose(model: BodyModel, params, *, iterations: int = 8) -> np.ndarray:
     A body nearly symmetric front to back and left to right casts about the same
     silhouette in every view in either pose; what tells them apart are the feet,
     and the knees and elbows, which bend one way only. A track that lost the
-    person can start again in the mirror (the four-view mocap's dance_a, second
-    subject: 52 % of its frames, 276 mm). The angles are found by Gauss–Newton on
+    person can start again in the mirror (the four-view mocap's dance_a, subject 3:
+    52 % of its frames, 276 mm). The angles are found by Gauss–Newton on
     the joints' positions from the start with the left and right angles exchanged;
     a joint whose limits forbid the mirror stays as near as they allow (a hinge
     bends one way: the default body's wrists and ankles end 2 cm off).
