@@ -187,3 +187,19 @@ class Camera:
         except json.JSONDecodeError as exc:
             raise ValueError(f"camera file {path} is not valid JSON ({exc.msg}, line {exc.lineno})") from None
         return cls.from_dict(data)
+
+
+def raster_groups(cameras) -> list[list[int]]:
+    """The indices of ``cameras`` grouped by image size and near plane: the views that can share
+    one batched rasterisation (:func:`~silpose.engine.render.rasterize_views`, the fits' batches).
+
+    Examples
+    --------
+    >>> cams = [Camera.look_at((0, 1, 4), (0, 1, 0), width=w, height=24) for w in (32, 40, 32)]
+    >>> raster_groups(cams)
+    [[0, 2], [1]]
+    """
+    groups: dict = {}
+    for v, cam in enumerate(cameras):
+        groups.setdefault((cam.shape, cam.near), []).append(v)
+    return list(groups.values())

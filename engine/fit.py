@@ -20,7 +20,7 @@ import numpy as np
 
 from . import likelihood as lk
 from .body import BodyModel
-from .camera import Camera
+from .camera import Camera, raster_groups
 from .metrics import iou
 from .optimizer import Evaluation, minimize_batch
 from .prior import SIGMA_REFERENCE, non_penetrations, reference_pull, rest_prior
@@ -233,10 +233,7 @@ class _Energy:
     def __init__(self, model: BodyModel, observations, options: dict, cols, starts, priors: dict):
         self.model, self.observations, self.options, self.cols = model, observations, options, cols
         self.starts, self.priors = starts, priors
-        kinds: dict = {}
-        for v, o in enumerate(observations):
-            kinds.setdefault((o.camera.shape, o.camera.near), []).append(v)
-        self.kinds = list(kinds.values())      # the views that can share a batch: one image size and near plane
+        self.kinds = raster_groups([o.camera for o in observations])   # the views that can share a batch
 
     def full(self, xe, member: int) -> np.ndarray:
         x = self.starts[member].copy()

@@ -12,7 +12,7 @@ import numpy as np
 from silpose.kernels.raster import Raster, rasterize
 
 from .body import BodyModel
-from .camera import Camera
+from .camera import Camera, raster_groups
 
 _PALETTE = np.array([  # BGR, one per part (cycled)
     (180, 160, 120), (170, 150, 110), (200, 170, 120), (150, 170, 200), (140, 180, 230),
@@ -40,10 +40,7 @@ def rasterize_views(model: BodyModel, params, cameras) -> list[Raster]:
     image size and near plane rasterised in one launch."""
     vertices = model.mesh(model.check(params)).vertices
     out = [None] * len(cameras)
-    kinds: dict = {}
-    for v, cam in enumerate(cameras):
-        kinds.setdefault((cam.shape, cam.near), []).append(v)
-    for views in kinds.values():
+    for views in raster_groups(cameras):
         projections = [cameras[v].project(vertices) for v in views]
         rasters = rasterize_nodes(model, np.stack([p.xy for p in projections]),
                                   np.stack([p.depth for p in projections]), cameras[views[0]])
