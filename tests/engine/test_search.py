@@ -125,10 +125,9 @@ def test_patience_is_the_rounds_in_a_row_that_find_nothing_better():
     sil = render_silhouette(model, model.pose(l_elbow=0.6), camera)
     kw = dict(hypotheses=4, rounds=8, turns=(), screen_iterations=1, refine_iterations=2, max_iterations=3)
     runs = [search_frame(model, camera, sil, model.pose(), patience=p, **kw) for p in (1, 2, 3)]
-    # here the rounds improve on the fit up to some round and no later one does: each unit of
-    # patience is one more round of 4 starts that ends with the same best
-    tried = [r.hypotheses for r in runs]
-    assert (tried[1] - tried[0], tried[2] - tried[1]) == (4, 4) and (tried[0] - 1) % 4 == 0
+    # here the first round improves on the fit and no later one does: each unit of patience is one
+    # more round of 4 starts that ends with the same best
+    assert [r.hypotheses for r in runs] == [1 + 4 + 4 * p for p in (1, 2, 3)]
     assert len({r.energy for r in runs}) == 1
     with pytest.raises(ValueError, match="patience"):
         search_frame(model, camera, sil, model.pose(), patience=0, **kw)
