@@ -17,6 +17,10 @@ every view only by the feet and which way the knees and elbows bend. All
 hypotheses are refined together by :func:`~silpose.engine.fit.fit_batch`; the
 best by energy seeds the next round.
 
+A start far from the answer is first fitted by continuation
+(:func:`held_fit`): a free fit from there runs away, each limb drawn to the
+nearest silhouette pixels, and ends twice as far from the pose as it began.
+
 References
 ----------
 C. Sminchisescu and B. Triggs, "Covariance Scaled Sampling for Monocular 3D
@@ -45,12 +49,14 @@ MAX_TURN = 0.6
 MAX_SHIFT = 0.15
 #: The body's turns about the vertical among each round's starts in one view (degrees).
 TURNS_DEG = (-90.0, -60.0, -30.0, 30.0, 60.0, 90.0, 180.0)
+#: The trust regions of :func:`held_fit` before a search (degrees).
+CONTINUATION_DEG = (10.0, 20.0, 40.0)
 
 
 def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int = 64, rounds: int = 6,
                  scale: float = SCALE, flips: bool = True, turns=None, mirror: bool | None = None,
                  screen_iterations: int = 3, keep: int | None = None, refine_iterations: int = 10,
-                 patience: int = 1, seed=0,
+                 patience: int = 1, gain: float = 0.05, continuation=CONTINUATION_DEG, seed=0,
                  **options) -> FitResult:
     """Fit from ``init``, then search around the optimum with ``hypotheses`` starts per round.
 
@@ -70,10 +76,14 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
         ``model`` itself (a second one).
     rounds : int
         Rounds of sampling and refinement. A quarter of a round's samples are
-        drawn around a second seed: in the first round the start itself (H
-        there), later the best other minimum of the last round. A round that
-        finds nothing better than the best so far doubles the spread of the
-        next; ``patience`` such rounds in a row end the search.
+        drawn around a second seed: in the first round the other of the fits
+        from ``init`` and from its ``continuation`` (without one, ``init``
+        itself, H there), later the best other minimum of the last round. A round that
+        lowers the best energy so far by less than the fraction ``gain`` (its
+        best is kept all the same) doubles the spread of the next; ``patience``
+        such rounds in a row end the search. Basin study, trials 10–49 from
+        20°: ``gain`` 0.05 reached IoU ≥ 0.9 in 33 at a median of 1.94 s, 0 in
+        34 at 2.29 s (rounds of a few per cent each went on to the sixth).
     mirror : bool, optional
         Include the body's mirror image (:func:`mirror_pose`). By default in
         several views only: there the knees, elbows and feet tell it from the
@@ -95,6 +105,11 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
         without them, 90 with them; jump 48 and 66).
     screen_iterations, keep, refine_iterations : int
         The two stages of each round's refinement (see ``hypotheses``).
+    continuation : sequence of float
+        The trust regions (degrees) of :func:`held_fit` from ``init``; the search
+        starts from the better of the free fits from ``init`` and from there.
+        ``()`` where ``init`` is already a fit's optimum (the tracker's). Basin study, trials 0–39 from 20° (``gain`` 0): IoU ≥ 0.9 in 32
+        against 26 without.
     patience : int
         Rounds in a row that find nothing better before the search ends. A
         second such round (patience 2) found nothing on the basin study's 20°
@@ -109,7 +124,7 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
     -------
     FitResult
         The lowest-energy result found, with ``hypotheses`` the number of
-        starts fitted (the first fit included) and ``runner_up`` the next
+        starts fitted (the first fits included) and ``runner_up`` the next
         lowest energies of other minima found (up to 5, ascending).
         ``timings["total_ms"]`` is the whole search's.
 
@@ -121,8 +136,8 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
     >>> sil = render_silhouette(model, model.pose(l_elbow=0.6), camera)
     >>> res = search_frame(model, camera, sil, model.pose(), hypotheses=4, rounds=1, screen_iterations=1,
     ...                    refine_iterations=2, max_iterations=3)
-    >>> res.hypotheses, len(res.runner_up) <= 5
-    (5, True)
+    >>> res.hypotheses, len(res.runner_up) <= 5      # the fits from the start and its held fit, and 4
+    (6, True)
     """
     t_start = time.perf_counter()
     if hypotheses < 1 or rounds < 0 or patience < 1:
@@ -133,9 +148,13 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
     rng = np.random.default_rng(seed)
     coarse = screening_model(model)
     halves = [half_resolution(o) for o in observations]
-    best = fit_batch(model, cams, observations, [init], **options)[0]
-    start = fit_batch(model, cams, observations, [init], **{**options, "max_iterations": 0})[0]   # H there
-    tried, found, other, spread, stale = 1, [best], start, scale, 0
+    if continuation:    # the fit from the held fit leads, the fit from the start seeds
+        best, other = fit_batch(model, cams, observations,
+                                [held_fit(model, cams, observations, init, continuation, **options), init], **options)
+    else:
+        best = fit_batch(model, cams, observations, [init], **options)[0]
+        other = fit_batch(model, cams, observations, [init], **{**options, "max_iterations": 0})[0]   # H there
+    tried, found, spread, stale = 2 if continuation else 1, [best, other] if continuation else [best], scale, 0
     cols = options.get("columns")
     turns = (TURNS_DEG if len(cams) == 1 else ()) if turns is None else turns
     mirror = len(cams) > 1 if mirror is None else mirror
@@ -155,18 +174,49 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
         results.sort(key=lambda r: r.energy)
         tried += len(starts)
         found += results
+        gained = results[0].energy < best.energy * (1 - gain)
         if results[0].energy < best.energy:
-            best, spread, stale = results[0], scale, 0
-        else:               # nothing better: look farther, ``patience`` times, before giving up
+            best = results[0]
+        if gained:
+            spread, stale = scale, 0
+        else:               # nothing (much) better: look farther, ``patience`` times, before giving up
             spread, stale = 2 * spread, stale + 1
             if stale == patience:
                 break
         other = next((r for r in results if r.energy > best.energy * (1 + 1e-6)), None)
+    best = min([best] + found, key=lambda r: r.energy if np.isfinite(r.energy) else np.inf)
     energies = np.unique([r.energy for r in found if np.isfinite(r.energy)])
     runner_up = [float(e) for e in energies[energies > best.energy * (1 + 1e-9)][:5]]
     best.hypotheses, best.runner_up = tried, runner_up
     best.timings = {**best.timings, "total_ms": 1e3 * (time.perf_counter() - t_start)}
     return best
+
+
+def held_fit(model: BodyModel, camera, silhouette, init, sigmas_deg=CONTINUATION_DEG, **options) -> np.ndarray:
+    """The pose reached by fits each held to its own start by the reference prior (paper sec. 3),
+    of σ = each of ``sigmas_deg`` in turn, on every angle (and as many metres as radians on the
+    root's position: a metre's lever): a continuation that lets the best-supported parts move first.
+
+    From 40 random starts 20° from the pose (every joint), a free fit ended 26° off on average
+    against 13° at the start, its limbs caught on the nearest silhouette pixels; after trust
+    regions of 10°, 20° and 40° the free fit ends nearer the pose.
+
+    Examples
+    --------
+    >>> from silpose.engine import BodyModel, Camera, render_silhouette
+    >>> model = BodyModel.default(rings=6, segments=8)
+    >>> camera = Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=64, height=48)
+    >>> sil = render_silhouette(model, model.pose(l_elbow=0.6), camera)
+    >>> held_fit(model, camera, sil, model.pose(), (10.0,), max_iterations=3).shape == model.pose().shape
+    True
+    >>> bool(np.all(held_fit(model, camera, sil, model.pose(), ()) == model.pose()))
+    True
+    """
+    x = np.asarray(init, dtype=np.float64)
+    for sigma in sigmas_deg:
+        held = {**options, "reference": x, "reference_sigma": np.full(x.size, np.radians(sigma))}
+        x = fit_batch(model, camera, silhouette, [x], **held)[0].params
+    return x
 
 
 def half_resolution(observation: Observation) -> Observation:

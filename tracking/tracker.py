@@ -478,7 +478,7 @@ class Tracker:
         cfg = self.config
         res = search_frame(self.model, [t.camera for t in target], target, init,
                            hypotheses=cfg.search_hypotheses, rounds=cfg.search_rounds, seed=[cfg.seed, index],
-                           **self._options())
+                           continuation=(), **self._options())
         fits.append(res)
         return res
 

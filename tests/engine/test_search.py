@@ -7,7 +7,7 @@ from silpose.engine import BodyModel, Camera, fit_frame, iou, render_silhouette,
 from silpose.engine.observation import Observation
 from scipy.spatial.transform import Rotation
 
-from silpose.engine.search import (chain_parameters, covariance_samples, half_resolution, heading_turns,
+from silpose.engine.search import (chain_parameters, covariance_samples, half_resolution, heading_turns, held_fit,
                                    kinematic_flips, limbs, mirror_pose)
 
 
@@ -98,7 +98,7 @@ def test_search_finds_no_worse_than_the_fit_and_counts_its_hypotheses(model, cam
     alone = fit_frame(model, camera, sil, init, **opts)
     res = search_frame(model, camera, sil, init, hypotheses=8, rounds=2, refine_iterations=6, **opts)
     assert res.energy <= alone.energy
-    assert res.hypotheses in (1 + 8, 1 + 16)
+    assert res.hypotheses in (2 + 8, 2 + 16)      # the fits from the start and from its held fit
     assert res.runner_up == sorted(res.runner_up) and all(e > res.energy for e in res.runner_up)
     with pytest.raises(ValueError, match="hypotheses"):
         search_frame(model, camera, sil, init, hypotheses=0)
@@ -123,7 +123,8 @@ def test_patience_is_the_rounds_in_a_row_that_find_nothing_better():
     model = BodyModel.default(rings=6, segments=8)
     camera = Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=64, height=48)
     sil = render_silhouette(model, model.pose(l_elbow=0.6), camera)
-    kw = dict(hypotheses=4, rounds=8, turns=(), screen_iterations=1, refine_iterations=2, max_iterations=3)
+    kw = dict(hypotheses=4, rounds=8, turns=(), screen_iterations=1, refine_iterations=2, max_iterations=3, gain=0.0,
+              continuation=())
     runs = [search_frame(model, camera, sil, model.pose(), patience=p, **kw) for p in (1, 2, 3)]
     # here the first round improves on the fit and no later one does: each unit of patience is one
     # more round of 4 starts that ends with the same best
@@ -131,3 +132,34 @@ def test_patience_is_the_rounds_in_a_row_that_find_nothing_better():
     assert len({r.energy for r in runs}) == 1
     with pytest.raises(ValueError, match="patience"):
         search_frame(model, camera, sil, model.pose(), patience=0, **kw)
+
+
+def test_a_held_fit_moves_no_farther_than_its_trust_region_lets_it():
+    model = BodyModel.default(rings=6, segments=8)
+    camera = Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=128, height=96)
+    truth = model.pose(l_shoulder_z=1.2, r_hip_x=0.6, l_knee=0.8)
+    sil = render_silhouette(model, truth, camera)
+    init = model.pose()
+    opts = dict(terms=("area", "attraction", "explanation"), max_iterations=15)
+    free = fit_frame(model, camera, sil, init, **opts).params
+    angles = slice(6, model.n_joint)
+    moved = lambda x: float(np.degrees(np.abs(x[angles] - init[angles])).max())
+    assert moved(held_fit(model, camera, sil, init, (1.0,), **opts)) < 0.5 * moved(free)
+    wide = held_fit(model, camera, sil, init, (10.0, 40.0), **opts)
+    energy = lambda x: fit_frame(model, camera, sil, x, **{**opts, "max_iterations": 0}).energy
+    assert energy(wide) < energy(init)     # each fit lowers its energy, of which the pull is a part
+    assert np.array_equal(held_fit(model, camera, sil, init, (), **opts), init)
+
+
+def test_a_round_that_gains_less_than_its_share_ends_the_search():
+    model = BodyModel.default(rings=6, segments=8)
+    camera = Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=64, height=48)
+    sil = render_silhouette(model, model.pose(l_elbow=0.6, r_knee=0.5), camera)
+    kw = dict(hypotheses=4, rounds=6, turns=(), screen_iterations=1, refine_iterations=2, max_iterations=3,
+              continuation=())
+    runs = {g: search_frame(model, camera, sil, model.pose(), gain=g, **kw) for g in (0.0, 0.5, 1.0)}
+    # no round lowers the energy by all of it: gain 1 stops after the first round, and a round's
+    # best is kept even when it gains too little to go on
+    assert runs[1.0].hypotheses == 1 + 4
+    assert runs[1.0].hypotheses <= runs[0.5].hypotheses <= runs[0.0].hypotheses
+    assert runs[0.0].energy <= runs[0.5].energy <= runs[1.0].energy

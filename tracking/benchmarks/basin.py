@@ -106,9 +106,12 @@ SEARCH_METHODS = {
 }
 
 
-def random_trials(model: BodyModel, camera: Camera, n: int, start_deg: float, target_deg: float = TARGET_DEG):
+def random_trials(model: BodyModel, camera: Camera, n: int, start_deg: float, target_deg: float = TARGET_DEG,
+                  first: int = 0):
     """``n`` trials ``(truth, silhouette, start)``: the same body, no silhouette noise, the target's
     joints N(0, target_deg) from rest, the start's every joint N(0, start_deg) from the target's.
+    Trial ``k`` is the same whatever ``n``; ``first`` skips the first trials (the bench's are
+    0–9: constants are chosen on others).
 
     Targets whose parts pass through each other (non-penetration energy above 0) are drawn
     again: no body takes them, and the prior would rightly prefer another pose."""
@@ -116,7 +119,7 @@ def random_trials(model: BodyModel, camera: Camera, n: int, start_deg: float, ta
     joints = slice(6, model.n_joint)
     cols = np.flatnonzero(model.estimated)
     out = []
-    for trial in range(n):
+    for trial in range(first, first + n):
         rng = np.random.default_rng([trial, int(start_deg), 14])
         while True:
             truth = model.rest_pose()
