@@ -278,8 +278,9 @@ def search_rows(model: BodyModel, cam: Camera, cases, observations, quick: bool)
                                                    for o, (x, _) in zip(observations, results)])), 5),
                     "iou": round(float(np.mean([iou(render_silhouette(model, x, cam), t[1])
                                                 for (x, _), t in zip(results, cases)])), 4)}
-    row.note = (f"hypotheses tried per frame {[n for _, n in results]}; fit_frame, then rounds of "
-                "covariance-scaled samples + kinematic flips refined by fit_batch (the paper's pair)")
+    row.note = (f"hypotheses tried per frame {[n for _, n in results]}; the fits from the start and from its "
+                "held fits (trust regions 10, 20, 40°), then rounds of covariance-scaled samples + kinematic "
+                "flips refined by fit_batch (the paper's pair)")
     return [row]
 
 
