@@ -143,6 +143,8 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
     if hypotheses < 1 or rounds < 0 or patience < 1:
         raise ValueError(f"hypotheses and patience must be >= 1 and rounds >= 0, got {hypotheses}, {patience} "
                          f"and {rounds}")
+    if not 0.0 <= gain < 1.0:
+        raise ValueError(f"gain must be in [0, 1), got {gain}")
     cams, sils = _views(camera, silhouette)
     observations = [_observation(c, s) for c, s in zip(cams, sils)]
     rng = np.random.default_rng(seed)
@@ -212,6 +214,8 @@ def held_fit(model: BodyModel, camera, silhouette, init, sigmas_deg=CONTINUATION
     >>> bool(np.all(held_fit(model, camera, sil, model.pose(), ()) == model.pose()))
     True
     """
+    if not all(np.isfinite(sigma) and sigma > 0 for sigma in sigmas_deg):
+        raise ValueError(f"the trust regions must be positive degrees, got {tuple(sigmas_deg)}")
     x = np.asarray(init, dtype=np.float64)
     for sigma in sigmas_deg:
         held = {**options, "reference": x, "reference_sigma": np.full(x.size, np.radians(sigma))}

@@ -149,6 +149,8 @@ def test_a_held_fit_moves_no_farther_than_its_trust_region_lets_it():
     energy = lambda x: fit_frame(model, camera, sil, x, **{**opts, "max_iterations": 0}).energy
     assert energy(wide) < energy(init)     # each fit lowers its energy, of which the pull is a part
     assert np.array_equal(held_fit(model, camera, sil, init, (), **opts), init)
+    with pytest.raises(ValueError, match="trust regions"):
+        held_fit(model, camera, sil, init, (10.0, 0.0))
 
 
 def test_a_round_that_gains_less_than_its_share_ends_the_search():
@@ -157,9 +159,11 @@ def test_a_round_that_gains_less_than_its_share_ends_the_search():
     sil = render_silhouette(model, model.pose(l_elbow=0.6, r_knee=0.5), camera)
     kw = dict(hypotheses=4, rounds=6, turns=(), screen_iterations=1, refine_iterations=2, max_iterations=3,
               continuation=())
-    runs = {g: search_frame(model, camera, sil, model.pose(), gain=g, **kw) for g in (0.0, 0.5, 1.0)}
-    # no round lowers the energy by all of it: gain 1 stops after the first round, and a round's
+    runs = {g: search_frame(model, camera, sil, model.pose(), gain=g, **kw) for g in (0.0, 0.5, 0.99)}
+    # no round lowers the energy by 99 %: gain 0.99 stops after the first round, and a round's
     # best is kept even when it gains too little to go on
-    assert runs[1.0].hypotheses == 1 + 4
-    assert runs[1.0].hypotheses <= runs[0.5].hypotheses <= runs[0.0].hypotheses
-    assert runs[0.0].energy <= runs[0.5].energy <= runs[1.0].energy
+    assert runs[0.99].hypotheses == 1 + 4
+    assert runs[0.99].hypotheses <= runs[0.5].hypotheses < runs[0.0].hypotheses   # gain 0 goes on
+    assert runs[0.0].energy <= runs[0.5].energy <= runs[0.99].energy
+    with pytest.raises(ValueError, match="gain"):
+        search_frame(model, camera, sil, model.pose(), gain=1.5, **kw)
