@@ -76,14 +76,14 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
         ``model`` itself (a second one).
     rounds : int
         Rounds of sampling and refinement. A quarter of a round's samples are
-        drawn around a second seed: in the first round the other of the fits
-        from ``init`` and from its ``continuation`` (without one, ``init``
-        itself, H there), later the best other minimum of the last round. A round that
-        lowers the best energy so far by less than the fraction ``gain`` (its
-        best is kept all the same) doubles the spread of the next; ``patience``
-        such rounds in a row end the search. Basin study, trials 10–49 from
-        20°: ``gain`` 0.05 reached IoU ≥ 0.9 in 33 at a median of 1.94 s, 0 in
-        34 at 2.29 s (rounds of a few per cent each went on to the sixth).
+        drawn around a second seed: in the first round the free fit from
+        ``init`` (without a ``continuation``, ``init`` itself, H there), later
+        the best other minimum of the last round. A round that lowers the best
+        energy so far by less than the fraction ``gain`` (its best is kept all
+        the same) doubles the spread of the next; ``patience`` such rounds in
+        a row end the search. Basin study, trials 10–49 from 20°, held fits
+        only: IoU ≥ 0.9 in 33 at a median of 1.94 s with ``gain`` 0.05, in 34
+        at 2.29 s with 0 (rounds of a few per cent each went on to the sixth).
     mirror : bool, optional
         Include the body's mirror image (:func:`mirror_pose`). By default in
         several views only: there the knees, elbows and feet tell it from the
@@ -106,10 +106,12 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
     screen_iterations, keep, refine_iterations : int
         The two stages of each round's refinement (see ``hypotheses``).
     continuation : sequence of float
-        The trust regions (degrees) of :func:`held_fit` from ``init``; the search
-        starts from the better of the free fits from ``init`` and from there.
-        ``()`` where ``init`` is already a fit's optimum (the tracker's). Basin study, trials 0–39 from 20° (``gain`` 0): IoU ≥ 0.9 in 32
-        against 26 without.
+        The trust regions (degrees) of :func:`held_fit` from ``init``: the search
+        goes on from the free fit after them, and keeps the free fit from
+        ``init`` among its results (it never returns worse than
+        :func:`~silpose.engine.fit.fit_frame`). ``()`` where ``init`` is
+        already a fit's optimum (the tracker's). Basin study, trials 0–39 from
+        20°, ``gain`` 0: IoU ≥ 0.9 in 32 against 26 without.
     patience : int
         Rounds in a row that find nothing better before the search ends. A
         second such round (patience 2) found nothing on the basin study's 20°
@@ -186,7 +188,7 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
             if stale == patience:
                 break
         other = next((r for r in results if r.energy > best.energy * (1 + 1e-6)), None)
-    best = min([best] + found, key=lambda r: r.energy if np.isfinite(r.energy) else np.inf)
+    best = min([best] + found, key=lambda r: r.energy if np.isfinite(r.energy) else np.inf)   # the fit from init too
     energies = np.unique([r.energy for r in found if np.isfinite(r.energy)])
     runner_up = [float(e) for e in energies[energies > best.energy * (1 + 1e-9)][:5]]
     best.hypotheses, best.runner_up = tried, runner_up
@@ -199,9 +201,10 @@ def held_fit(model: BodyModel, camera, silhouette, init, sigmas_deg=CONTINUATION
     of σ = each of ``sigmas_deg`` in turn, on every angle (and as many metres as radians on the
     root's position: a metre's lever): a continuation that lets the best-supported parts move first.
 
-    From 40 random starts 20° from the pose (every joint), a free fit ended 26° off on average
-    against 13° at the start, its limbs caught on the nearest silhouette pixels; after trust
-    regions of 10°, 20° and 40° the free fit ends nearer the pose.
+    From the basin study's first 20 starts (every joint 20° from the pose), a free fit ended 26°
+    off on average against 13° at the start, its limbs caught on the nearest silhouette pixels,
+    and 3 reached IoU ≥ 0.9; held fits of 10°, 20° and 40° ended 8–18° off (6 at IoU ≥ 0.9),
+    and a free fit from there reached it in 9.
 
     Examples
     --------
