@@ -152,13 +152,14 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
     rng = np.random.default_rng(seed)
     coarse = screening_model(model)
     halves = [half_resolution(o) for o in observations]
-    if continuation:    # the fit from the held fit leads, the fit from the start seeds
-        best, other = fit_batch(model, cams, observations,
-                                [held_fit(model, cams, observations, init, continuation, **options), init], **options)
+    if continuation:    # the fit from the held fit leads, the fit from the start seeds (and is kept)
+        found = fit_batch(model, cams, observations,
+                          [held_fit(model, cams, observations, init, continuation, **options), init], **options)
+        best, other = found
     else:
-        best = fit_batch(model, cams, observations, [init], **options)[0]
+        found = [best := fit_batch(model, cams, observations, [init], **options)[0]]
         other = fit_batch(model, cams, observations, [init], **{**options, "max_iterations": 0})[0]   # H there
-    tried, found, spread, stale = 2 if continuation else 1, [best, other] if continuation else [best], scale, 0
+    tried, spread, stale = len(found), scale, 0
     cols = options.get("columns")
     turns = (TURNS_DEG if len(cams) == 1 else ()) if turns is None else turns
     mirror = len(cams) > 1 if mirror is None else mirror
@@ -188,7 +189,7 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
             if stale == patience:
                 break
         other = next((r for r in results if r.energy > best.energy * (1 + 1e-6)), None)
-    best = min([best] + found, key=lambda r: r.energy if np.isfinite(r.energy) else np.inf)   # the fit from init too
+    best = min(found, key=lambda r: r.energy if np.isfinite(r.energy) else np.inf)   # the fit from init among them
     energies = np.unique([r.energy for r in found if np.isfinite(r.energy)])
     runner_up = [float(e) for e in energies[energies > best.energy * (1 + 1e-9)][:5]]
     best.hypotheses, best.runner_up = tried, runner_up

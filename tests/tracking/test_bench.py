@@ -1,6 +1,8 @@
-"""``silpose bench``: the JSON report's structure, and the error for an unknown suite (no timings asserted)."""
+"""``silpose bench``: the report's structure, an unknown suite's error, the basin's trials (no timings asserted)."""
 
 import json
+
+import numpy as np
 
 import pytest
 
@@ -46,3 +48,15 @@ def test_a_batch_of_nearest_queries_answers_as_each_alone(report):
     row = next(r for r in report["results"] if r["task"] == "nearest node per pixel, a batch"
                and r["impl"] == "silpose.nearest_points_batch")
     assert row["accuracy"]["same_as_alone"] is True and row["ratio_to"]
+
+
+def test_a_basin_trial_is_the_same_whatever_the_count_and_first_skips_trials():
+    from silpose.engine import BodyModel, Camera
+    from silpose.tracking.benchmarks.basin import random_trials
+    model = BodyModel.default(rings=6, segments=8)
+    camera = Camera.look_at((0, 1.0, 4.0), (0, 0.9, 0), width=64, height=48)
+    three = random_trials(model, camera, 3, 20.0)
+    later = random_trials(model, camera, 2, 20.0, first=1)
+    for a, b in zip(three[1:], later):
+        assert all(np.array_equal(u, v) for u, v in zip(a, b))
+    assert not np.array_equal(three[0][0], later[0][0])
