@@ -138,18 +138,19 @@ class SubjectTracker:
             return self._reacquire(labels, stats, centroids, ids, image, empty)
         best, best_key = None, None
         predicted, expected_area = self._predicted_centroid(expected), max(int(expected.sum()), 1)
+        covered = np.bincount(labels[expected], minlength=n)     # each blob's pixels on the expectation
         for k in ids:
-            blob = labels == k
-            overlap = float((blob & expected).sum()) / expected_area
+            overlap = float(covered[k]) / expected_area
             offset = np.linalg.norm(centroids[k] - predicted) / self._height()
             if overlap < cfg.min_overlap and offset > cfg.max_offset:
                 continue
             key = (overlap, -offset)
             if best_key is None or key > best_key:
-                best, best_key = (k, blob, overlap), key
+                best, best_key = (k, overlap), key
         if best is None:
             return self._lose(len(ids), empty)
-        k, blob, overlap = best
+        k, overlap = best
+        blob = labels == k
         grow = max(1, int(round(cfg.merge_margin * self._height())))
         alone = self._alone(stats, [k])
         near = _grown(expected, grow)
@@ -257,16 +258,19 @@ class SubjectTracker:
         share = np.bincount(labels[region], minlength=len(stats)) / stats[:, cv2.CC_STAT_AREA]
         out = share >= cfg.piece_inside
         out[[0, k]] = False
-        out[np.flatnonzero(out)] = self._of_colour(labels, np.flatnonzero(out), image)
+        out[np.flatnonzero(out)] = self._of_colour(labels, stats, np.flatnonzero(out), image)
         return out
 
-    def _of_colour(self, labels, ids, image) -> np.ndarray:
-        """Whether each component of ``ids`` has ``piece_colour`` of its pixels of the subject's colours."""
+    def _of_colour(self, labels, stats, ids, image) -> np.ndarray:
+        """Whether each component of ``ids`` has ``piece_colour`` of its pixels of the subject's colours
+        (each looked at on its own box, from ``stats``)."""
         cfg = self.config
         out = np.zeros(len(ids), bool)
         for n, i in enumerate(ids):
-            piece = labels == i
-            out[n] = self.appearance.likely(image, piece, cfg.colour_floor).sum() >= cfg.piece_colour * piece.sum()
+            x, y, w, h = (int(v) for v in stats[i, :4])
+            piece = labels[y:y + h, x:x + w] == i
+            out[n] = (self.appearance.likely(image[y:y + h, x:x + w], piece, cfg.colour_floor).sum()
+                      >= cfg.piece_colour * piece.sum())
         return out
 
     def _with_fragments(self, blob, labels, stats, k, near=None, image=None):
@@ -286,7 +290,7 @@ class SubjectTracker:
         pieces = pieces[pieces != 0]
         if near is not None and pieces.size:
             pieces = np.intersect1d(pieces, np.unique(labels[near]))
-            pieces = pieces[self._of_colour(labels, pieces, image)]
+            pieces = pieces[self._of_colour(labels, stats, pieces, image)]
         return blob | np.isin(labels, pieces) if pieces.size else blob
 
     def _seen(self, blob, image, *, update: bool, colours=None):
