@@ -2,18 +2,19 @@
 
 With no track yet (the first frame, or after the person was lost), the tracker
 fits many upright poses at once (:func:`~silpose.engine.fit.fit_batch`) and
-keeps the best: :func:`standing_poses` makes them.
+keeps the best: :func:`standing_poses` makes them, at the headings :func:`facing` allows.
 """
 
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 
 from silpose.engine import BodyModel, Camera
 
-__all__ = ["nearest_to_rays", "standing_poses"]
+__all__ = ["facing", "nearest_to_rays", "standing_poses"]
 
 
 def standing_poses(model: BodyModel, camera, mask, rest=None, *, headings_deg,
@@ -70,6 +71,29 @@ def standing_poses(model: BodyModel, camera, mask, rest=None, *, headings_deg,
             x[model.index["root_ty"]] -= model.mesh(x).vertices[:, 1].min()  # feet down
             out.append(x)
     return out
+
+
+def facing(headings_deg, heading: float | None) -> tuple:
+    """Of the automatic start's ``headings_deg``, those within 90° of ``heading`` (radians; None: all).
+
+    The tracker's restart of a person still followed keeps to the way they last faced. A silhouette
+    does not tell a body's front from its back: under weak perspective the body turned about shows
+    every camera nearly the outline it showed before, and only the track knows which way the person
+    faced. Mocap, four views, dance_a's subject 3 with highlights as background (docs/BENCHMARKS.md):
+    after five failed frames a start at any heading took the body turned by 174° (IoU 0.835), and
+    the rest of the clip was 470 mm off; kept to the last heading's half, 49 mm over the clip.
+
+    Examples
+    --------
+    >>> facing((-90, 0, 90, 180), None)
+    (-90, 0, 90, 180)
+    >>> facing(range(-150, 181, 30), math.radians(-160))
+    (-150, -120, -90, 120, 150, 180)
+    """
+    if heading is None:
+        return tuple(headings_deg)
+    return tuple(h for h in headings_deg if abs(math.remainder(math.radians(h) - heading, 2 * math.pi))
+                 <= math.pi / 2 + 1e-9)
 
 
 def _ray(camera: Camera, u: float, v: float) -> np.ndarray:

@@ -55,7 +55,7 @@ from silpose.engine.observation import Observation
 from silpose.engine.metrics import iou
 from silpose.engine.silhouette import SilhouetteExtractor, Subject, clean, smooth_silhouette
 
-from .start import standing_poses
+from .start import facing, standing_poses
 from .subject import SubjectConfig, SubjectState, SubjectTracker
 
 __all__ = ["Step", "Tracker", "TrackerConfig"]
@@ -338,9 +338,7 @@ class Tracker:
             followed = any(t.state in ("tracking", "merged") for t in self.identity)
             limit = self.config.reinit_after * (4 if followed else 1)
             if self.failures_in_a_row >= limit:
-                facing = float(self.good[-1][1][self.model.index["root_ry"]]) if followed and self.good else None
-                self.lose()
-                self._facing = facing
+                self.lose(float(self.good[-1][1][self.model.index["root_ry"]]) if followed and self.good else None)
             elif followed and np.all(np.isfinite(best.params)):
                 # the person is still there: predict from this fit, not from an ever older pose
                 # that the reference prior would hold the next fits to
@@ -352,9 +350,10 @@ class Tracker:
         self.ious.append(best.iou)
         return "recovered" if recovered else best.status
 
-    def lose(self) -> None:
-        """Forget the track: the next frame with a person starts afresh, at any heading."""
-        self._facing = None
+    def lose(self, heading: float | None = None) -> None:
+        """Forget the track: the next frame with a person starts afresh, at any heading or within 90°
+        of ``heading`` (radians; :func:`~.start.facing`)."""
+        self._facing = heading
         self.good.clear()
         self.energies.clear()
         self.ious.clear()
@@ -486,33 +485,6 @@ class Tracker:
         fits.append(res)
         return res
 
-    def _start_headings(self) -> tuple:
-        """The automatic start's headings (degrees): all of ``start_headings_deg``, or, when the track
-        of a person still followed was lost to failures, those within 90° of where it last faced.
-
-        A silhouette does not tell a body's front from its back: under weak perspective, the body
-        turned about faces each camera as its mirror image would, and in every view the outline is
-        nearly the same. Only the track knows which way the person faced, and no one turns about
-        in the few frames of a failure. Mocap, four views, dance_a's subject 3 (highlights as
-        background, docs/BENCHMARKS.md): after five failed frames a fresh start took the body turned
-        by 174° (IoU 0.835), and the rest of the clip was 470 mm off.
-
-        Examples
-        --------
-        >>> tr = Tracker(BodyModel.default(), Camera.look_at((0, 1, 5), (0, 1, 0), width=64, height=48),
-        ...              SilhouetteExtractor())
-        >>> len(tr._start_headings()), tr._start_headings() == tr.config.start_headings_deg
-        (12, True)
-        >>> tr._facing = math.radians(-160)
-        >>> tr._start_headings()
-        (-150, -120, -90, 120, 150, 180)
-        """
-        headings = self.config.start_headings_deg
-        if self._facing is None:
-            return headings
-        return tuple(h for h in headings if abs(math.remainder(math.radians(h) - self._facing, 2 * math.pi))
-                     <= math.pi / 2 + 1e-9)
-
     def start(self, target: list[Observation], fits: list) -> FitResult:
         """The first fit of a track: from ``init`` if given (once), else the automatic start."""
         if self.init is not None:
@@ -520,7 +492,8 @@ class Tracker:
             return self._fit(target, init, fits, reference=init)
         cfg = self.config
         candidates = standing_poses(self.model, [t.camera for t in target], [t.silhouette for t in target],
-                                    self._rest, headings_deg=self._start_headings(), arms_deg=cfg.start_arms_deg)
+                                    self._rest, headings_deg=facing(cfg.start_headings_deg, self._facing),
+                                    arms_deg=cfg.start_arms_deg)
         quick = sorted(self._fits(target, candidates, fits, self.config.start_iterations),
                        key=_iou_key, reverse=True)
         chosen = [q.params for q in quick[: self.config.start_refine]]

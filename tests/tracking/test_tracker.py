@@ -13,6 +13,7 @@ from silpose.tracking.log import CHANNELS, log_summary
 from silpose.tracking.sources import Frame
 from silpose.engine.metrics import pose_errors
 from silpose.tracking.run import track
+from silpose.tracking.start import facing
 from silpose.tracking.tracker import Tracker, TrackerConfig
 
 MODEL = BodyModel.default()
@@ -111,20 +112,20 @@ def test_failure_detection():
 def test_a_restart_of_a_person_still_followed_keeps_the_way_they_faced():
     """Failures until a fresh start: while the subject is followed, the start's headings stay within
     90° of the last fit's (a silhouette cannot tell front from back); once it is not, all of them."""
-    facing = MODEL.pose(root_ry=np.radians(-160))
-    failed = FitResult(facing, 1.0, {}, 3, True, "xtol", iou=0.1)
+    turned = MODEL.pose(root_ry=np.radians(-160))
+    failed = FitResult(turned, 1.0, {}, 3, True, "xtol", iou=0.1)
     for state, expected in (("tracking", (-150, -120, -90, 120, 150, 180)), ("lost", None)):
         tr = Tracker(MODEL, DemoSource(frames=1).camera, SilhouetteExtractor(), config=TrackerConfig())
         tr.identity[0].state = state
-        tr.good.append((0, facing))
+        tr.good.append((0, turned))
         index = 1
         while tr.good:
             assert tr._judge(index, failed, recovered=False) == "failed"
             index += 1
         assert index - 1 == TrackerConfig().reinit_after * (4 if state == "tracking" else 1)
-        assert tr._start_headings() == (expected or TrackerConfig().start_headings_deg)
+        assert facing(tr.config.start_headings_deg, tr._facing) == (expected or tr.config.start_headings_deg)
         tr.lose()                                             # the person gone: any heading again
-        assert tr._start_headings() == TrackerConfig().start_headings_deg
+        assert tr._facing is None
 
 
 def test_pose_errors_vanish_at_the_truth_only():
