@@ -2,7 +2,7 @@
 
 With no track yet (the first frame, or after the person was lost), the tracker
 fits many upright poses at once (:func:`~silpose.engine.fit.fit_batch`) and
-keeps the best: :func:`standing_poses` makes them, at the headings :func:`facing` allows.
+keeps the best: :func:`standing_poses` makes them, at the headings :func:`headings_facing` allows.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import numpy as np
 
 from silpose.engine import BodyModel, Camera
 
-__all__ = ["facing", "nearest_to_rays", "standing_poses"]
+__all__ = ["headings_facing", "nearest_to_rays", "standing_poses"]
 
 
 def standing_poses(model: BodyModel, camera, mask, rest=None, *, headings_deg,
@@ -73,7 +73,7 @@ def standing_poses(model: BodyModel, camera, mask, rest=None, *, headings_deg,
     return out
 
 
-def facing(headings_deg, heading: float | None) -> tuple:
+def headings_facing(headings_deg, heading: float | None) -> tuple:
     """Of the automatic start's ``headings_deg``, those within 90° of ``heading`` (radians; None: all).
 
     The tracker's restart of a person still followed keeps to the way they last faced. A silhouette
@@ -85,9 +85,9 @@ def facing(headings_deg, heading: float | None) -> tuple:
 
     Examples
     --------
-    >>> facing((-90, 0, 90, 180), None)
+    >>> headings_facing((-90, 0, 90, 180), None)
     (-90, 0, 90, 180)
-    >>> facing(range(-150, 181, 30), math.radians(-160))
+    >>> headings_facing(range(-150, 181, 30), math.radians(-160))
     (-150, -120, -90, 120, 150, 180)
     """
     if heading is None:

@@ -55,7 +55,7 @@ from silpose.engine.observation import Observation
 from silpose.engine.metrics import iou
 from silpose.engine.silhouette import SilhouetteExtractor, Subject, clean, smooth_silhouette
 
-from .start import facing, standing_poses
+from .start import headings_facing, standing_poses
 from .subject import SubjectConfig, SubjectState, SubjectTracker
 
 __all__ = ["Step", "Tracker", "TrackerConfig"]
@@ -352,7 +352,7 @@ class Tracker:
 
     def lose(self, heading: float | None = None) -> None:
         """Forget the track: the next frame with a person starts afresh, at any heading or within 90°
-        of ``heading`` (radians; :func:`~.start.facing`)."""
+        of ``heading`` (radians; :func:`~.start.headings_facing`)."""
         self._facing = heading
         self.good.clear()
         self.energies.clear()
@@ -492,7 +492,7 @@ class Tracker:
             return self._fit(target, init, fits, reference=init)
         cfg = self.config
         candidates = standing_poses(self.model, [t.camera for t in target], [t.silhouette for t in target],
-                                    self._rest, headings_deg=facing(cfg.start_headings_deg, self._facing),
+                                    self._rest, headings_deg=headings_facing(cfg.start_headings_deg, self._facing),
                                     arms_deg=cfg.start_arms_deg)
         quick = sorted(self._fits(target, candidates, fits, self.config.start_iterations),
                        key=_iou_key, reverse=True)

@@ -13,7 +13,7 @@ from silpose.tracking.log import CHANNELS, log_summary
 from silpose.tracking.sources import Frame
 from silpose.engine.metrics import pose_errors
 from silpose.tracking.run import track
-from silpose.tracking.start import facing
+from silpose.tracking.start import headings_facing
 from silpose.tracking.tracker import Tracker, TrackerConfig
 
 MODEL = BodyModel.default()
@@ -123,7 +123,7 @@ def test_a_restart_of_a_person_still_followed_keeps_the_way_they_faced():
             assert tr._judge(index, failed, recovered=False) == "failed"
             index += 1
         assert index - 1 == TrackerConfig().reinit_after * (4 if state == "tracking" else 1)
-        assert facing(tr.config.start_headings_deg, tr._facing) == (expected or tr.config.start_headings_deg)
+        assert headings_facing(tr.config.start_headings_deg, tr._facing) == (expected or tr.config.start_headings_deg)
         tr.lose()                                             # the person gone: any heading again
         assert tr._facing is None
 
