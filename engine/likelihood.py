@@ -447,3 +447,22 @@ def check_terms(terms) -> tuple[str, ...]:
     if unknown or not terms:
         raise ValueError(f"unknown likelihood term(s) {unknown or terms}; choose from {sorted(TERMS)}")
     return terms
+
+
+def default_terms(views: int) -> tuple[str, ...]:
+    """The terms a tracker fits with in ``views`` calibrated views.
+
+    In one view: the paper's area and attraction with our explanation; there the area fixes the
+    body's distance along the camera ray (1-view mocap, eight clips: 292 mm on average with it,
+    341 without). In several the views fix it, and the area, one count of pixels, only pulls the
+    limbs out of self-occlusion to match the extraction's errors (extra highlights, missing shaded
+    sides): fits from the true pose on the tracker's silhouettes end 32 mm off with it and 23
+    without (punch, four views), and 4-view mocap over four subjects is 43.7 mm with it, 38.3
+    without (docs/BENCHMARKS.md).
+
+    Examples
+    --------
+    >>> default_terms(1), default_terms(4)
+    (('area', 'attraction', 'explanation'), ('attraction', 'explanation'))
+    """
+    return ("area", "attraction", "explanation") if views == 1 else ("attraction", "explanation")

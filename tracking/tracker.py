@@ -45,11 +45,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from silpose.engine import BodyModel, Camera, render_silhouettes
-from silpose.engine import crop
+from silpose.engine import BodyModel, crop, render_silhouettes
 from silpose.engine.anatomy import ROOT_DOFS
 from silpose.engine.body_size import BodySize, estimate_body_size, scaled_body
 from silpose.engine.fit import FitResult, fit_batch, fit_frame
+from silpose.engine.likelihood import default_terms
 from silpose.engine.search import search_frame
 from silpose.engine.observation import Observation
 from silpose.engine.metrics import iou
@@ -67,7 +67,7 @@ D = math.pi / 180
 class TrackerConfig:
     """Settings of a :class:`Tracker` (logged with every run)."""
 
-    terms: tuple = ("area", "attraction", "explanation")  #: likelihood terms (paper sec. 4 + ours)
+    terms: tuple | None = None              #: likelihood terms (None: :func:`~silpose.engine.likelihood.default_terms`)
     max_iterations: int = 30                #: per fit
     start_iterations: int = 8               #: per candidate of the automatic start
     start_refine: int = 3                   #: best candidates then fitted to the end
@@ -452,7 +452,7 @@ class Tracker:
 
     def _options(self, iterations: int | None = None, reference=None) -> dict:
         cfg = self.config
-        return dict(terms=cfg.terms, max_iterations=iterations or cfg.max_iterations,
+        return dict(terms=cfg.terms or default_terms(len(self.cameras)), max_iterations=iterations or cfg.max_iterations,
                     reference=reference if cfg.reference else None, reference_sigma=self._reference_sigma,
                     rest=cfg.rest_prior)
 
