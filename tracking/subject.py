@@ -40,6 +40,7 @@ import numpy as np
 
 from silpose.engine import crop
 from silpose.engine.appearance import Appearance
+from silpose.engine.silhouette import Subject
 
 __all__ = ["SubjectConfig", "SubjectState", "SubjectTracker"]
 
@@ -84,6 +85,16 @@ class SubjectState:
     overlap: float | None            # fraction of the prediction it covers
     bbox: tuple | None
     reason: str = ""                 # how the blob was chosen
+
+    def subject(self, mask: np.ndarray) -> Subject | None:
+        """The :class:`~silpose.engine.silhouette.Subject` record of the pixels kept, ``mask``
+        (None when lost or empty)."""
+        ys, xs = crop.pixels(mask)
+        if not xs.size or self.bbox is None:
+            return None
+        overlap = int(round((self.overlap or 1.0) * xs.size))
+        return Subject(0, int(xs.size), self.bbox, (float(xs.mean()), float(ys.mean())), overlap,
+                       self.candidates, self.reason)
 
     def to_dict(self) -> dict:
         return {"state": self.state, "candidates": self.candidates, "colour": self.colour,

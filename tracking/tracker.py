@@ -45,7 +45,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from silpose.engine import BodyModel, crop, render_silhouettes
+from silpose.engine import BodyModel, render_silhouettes
 from silpose.engine.anatomy import ROOT_DOFS
 from silpose.engine.body_size import BodySize, estimate_body_size, scaled_body
 from silpose.engine.fit import FitResult, fit_batch, fit_frame
@@ -56,11 +56,16 @@ from silpose.engine.metrics import iou
 from silpose.engine.silhouette import SilhouetteExtractor, Subject, clean, smooth_silhouette
 
 from .start import headings_facing, standing_poses
-from .subject import SubjectConfig, SubjectState, SubjectTracker
+from .subject import SubjectConfig, SubjectTracker
 
 __all__ = ["Step", "Tracker", "TrackerConfig"]
 
 D = math.pi / 180
+#: The reference prior's σ of the root rotation (degrees) in one view and in several. One view hardly
+#: sees which way the body faces, and holds it to the prediction; calibrated views around the body see
+#: it, and 3° there lags a turning walker (4-view demo, 60 frames: 30 mm at 3°, 16 at 10°; four-view
+#: mocap, four subjects: 38.3 mm at 3°, 35.8 at 10°; docs/BENCHMARKS.md).
+ROOT_SIGMA_DEG = (3.0, 10.0)
 
 
 @dataclass(frozen=True)
@@ -91,7 +96,7 @@ class TrackerConfig:
     root_velocity: float = 0.5              #: ... of the root's (position, heading, tilt)
     reference: bool = True                  #: pull each fit weakly towards its prediction
     reference_sigma_deg: float = 30.0       #: ... by this much per joint angle
-    reference_sigma_root_deg: float = 3.0   #: ... and per root rotation (heading and tilt change slowly)
+    reference_sigma_root_deg: float | None = None   #: ... and per root rotation (None: :data:`ROOT_SIGMA_DEG`)
     reference_sigma_m: float = 0.05         #: ... and in the root translation
     rest_prior: bool = True                 #: broad anatomical prior (keeps hidden limbs plausible)
     body_size_frames: int = 8               #: good frames of the subject alone measuring its size (0: never)
@@ -129,16 +134,6 @@ class Step:
     def subject(self) -> Subject | None:
         """The first view's subject."""
         return self.subjects[0]
-
-
-def _subject(mask: np.ndarray, state: SubjectState) -> Subject | None:
-    """The :class:`Subject` record of the pixels the identity kept (None when lost or empty)."""
-    ys, xs = crop.pixels(mask)
-    if not xs.size or state.bbox is None:
-        return None
-    overlap = int(round((state.overlap or 1.0) * xs.size))
-    return Subject(0, int(xs.size), state.bbox, (float(xs.mean()), float(ys.mean())), overlap,
-                   state.candidates, state.reason)
 
 
 def _iou_key(res: FitResult) -> tuple:
@@ -192,7 +187,8 @@ class Tracker:
         self._rest = model.rest_pose()
         sigma = np.full(len(model.param_names), config.reference_sigma_deg * D)
         sigma[:3] = config.reference_sigma_m
-        sigma[3:6] = config.reference_sigma_root_deg * D
+        root = config.reference_sigma_root_deg
+        sigma[3:6] = (ROOT_SIGMA_DEG[len(self.cameras) > 1] if root is None else root) * D
         self._reference_sigma = sigma
 
     # ------------------------------------------------------------------ one frame
@@ -325,7 +321,7 @@ class Tracker:
                                    extractor.morphology)
             raw, state = self.identity[v].choose(foreground, image, prior, roi)
             raws.append(raw)
-            subjects.append(_subject(raw, state))
+            subjects.append(state.subject(raw))
             identities.append(state)
         return raws, subjects, identities
 
