@@ -452,17 +452,18 @@ def check_terms(terms) -> tuple[str, ...]:
 def default_terms(views: int) -> tuple[str, ...]:
     """The terms a tracker fits with in ``views`` calibrated views.
 
-    In one view: the paper's area and attraction with our explanation; there the area fixes the
-    body's distance along the camera ray (1-view mocap, eight clips: 292 mm on average with it,
-    341 without). In several the views fix it, and the area, one count of pixels, only pulls the
-    limbs out of self-occlusion to match the extraction's errors (extra highlights, missing shaded
-    sides): fits from the true pose on the tracker's silhouettes end 32 mm off with it and 23
-    without (punch, four views), and 4-view mocap over four subjects is 43.7 mm with it, 38.3
-    without (docs/BENCHMARKS.md).
+    In one or two views: the paper's area and attraction with our explanation. There the area fixes
+    the body's distance along the camera rays (1-view mocap, eight clips: 292 mm on average with it,
+    341 without; two views at opposite corners, which see nearly the same outline, six clips: 127
+    with it, 145 without). In three or more, the views fix it, and the area, one count of pixels,
+    only pulls the limbs out of self-occlusion to match the extraction's errors (extra highlights,
+    missing shaded sides): fits from the true pose on the tracker's 4-view silhouettes end 32 mm
+    off with it and 23 without (punch), and 4-view mocap over four subjects is 43.7 mm with it,
+    38.3 without (docs/BENCHMARKS.md).
 
     Examples
     --------
-    >>> default_terms(1), default_terms(4)
+    >>> default_terms(2), default_terms(4)
     (('area', 'attraction', 'explanation'), ('attraction', 'explanation'))
     """
-    return ("area", "attraction", "explanation") if views == 1 else ("attraction", "explanation")
+    return ("area", "attraction", "explanation") if views < 3 else ("attraction", "explanation")

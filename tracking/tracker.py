@@ -61,10 +61,10 @@ from .subject import SubjectConfig, SubjectTracker
 __all__ = ["Step", "Tracker", "TrackerConfig"]
 
 D = math.pi / 180
-#: The reference prior's σ of the root rotation (degrees) in one view and in several. One view hardly
-#: sees which way the body faces, and holds it to the prediction; calibrated views around the body see
-#: it, and 3° there lags a turning walker (4-view demo, 60 frames: 30 mm at 3°, 16 at 10°; four-view
-#: mocap, four subjects: 38.3 mm at 3°, 35.8 at 10°; docs/BENCHMARKS.md).
+#: The reference prior's σ of the root rotation (degrees) in one or two views and in three or more. A
+#: view hardly sees which way the body faces (nor do two facing each other), and holds it to the
+#: prediction; views around the body see it, and 3° there lags a turning walker (4-view demo, 60
+#: frames: 30 mm at 3°, 16 at 10°; four-view mocap, four subjects: 38.3 mm at 3°, 35.8 at 10°).
 ROOT_SIGMA_DEG = (3.0, 10.0)
 
 
@@ -188,7 +188,7 @@ class Tracker:
         sigma = np.full(len(model.param_names), config.reference_sigma_deg * D)
         sigma[:3] = config.reference_sigma_m
         root = config.reference_sigma_root_deg
-        sigma[3:6] = (ROOT_SIGMA_DEG[len(self.cameras) > 1] if root is None else root) * D
+        sigma[3:6] = (ROOT_SIGMA_DEG[len(self.cameras) >= 3] if root is None else root) * D
         self._reference_sigma = sigma
 
     # ------------------------------------------------------------------ one frame
