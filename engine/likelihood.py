@@ -449,13 +449,18 @@ def check_terms(terms) -> tuple[str, ...]:
     return terms
 
 
+#: Calibrated views from which the views themselves fix the body's depth and which way it faces: fewer
+#: may all look along one line (two at opposite corners see nearly the same outline, mirrored).
+SURROUNDING_VIEWS = 3
+
+
 def default_terms(views: int) -> tuple[str, ...]:
     """The terms a tracker fits with in ``views`` calibrated views.
 
-    In one or two views: the paper's area and attraction with our explanation. There the area fixes
-    the body's distance along the camera rays (1-view mocap, eight clips: 292 mm on average with it,
-    341 without; two views at opposite corners, which see nearly the same outline, six clips: 127
-    with it, 145 without). In three or more, the views fix it, and the area, one count of pixels,
+    In fewer than :data:`SURROUNDING_VIEWS` (three): the paper's area and attraction with our
+    explanation. There the area fixes the body's distance along the camera rays (1-view mocap,
+    eight clips: 292 mm on average with it, 341 without; two views at opposite corners, six clips:
+    127 with it, 145 without). In three or more, the views fix it, and the area, one count of pixels,
     only pulls the limbs out of self-occlusion to match the extraction's errors (extra highlights,
     missing shaded sides): fits from the true pose on the tracker's 4-view silhouettes end 32 mm
     off with it and 23 without (punch), and 4-view mocap over four subjects is 43.7 mm with it,
@@ -466,4 +471,4 @@ def default_terms(views: int) -> tuple[str, ...]:
     >>> default_terms(2), default_terms(4)
     (('area', 'attraction', 'explanation'), ('attraction', 'explanation'))
     """
-    return ("area", "attraction", "explanation") if views < 3 else ("attraction", "explanation")
+    return ("area", "attraction", "explanation") if views < SURROUNDING_VIEWS else ("attraction", "explanation")

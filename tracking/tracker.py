@@ -49,7 +49,7 @@ from silpose.engine import BodyModel, render_silhouettes
 from silpose.engine.anatomy import ROOT_DOFS
 from silpose.engine.body_size import BodySize, estimate_body_size, scaled_body
 from silpose.engine.fit import FitResult, fit_batch, fit_frame
-from silpose.engine.likelihood import default_terms
+from silpose.engine.likelihood import SURROUNDING_VIEWS, default_terms
 from silpose.engine.search import search_frame
 from silpose.engine.observation import Observation
 from silpose.engine.metrics import iou
@@ -61,9 +61,9 @@ from .subject import SubjectConfig, SubjectTracker
 __all__ = ["Step", "Tracker", "TrackerConfig"]
 
 D = math.pi / 180
-#: The reference prior's σ of the root rotation (degrees) in one or two views and in three or more. A
-#: view hardly sees which way the body faces (nor do two facing each other), and holds it to the
-#: prediction; views around the body see it, and 3° there lags a turning walker (4-view demo, 60
+#: The reference prior's σ of the root rotation (degrees) in fewer views than ``SURROUNDING_VIEWS`` and
+#: in as many. A view hardly sees which way the body faces (nor do two facing each other), and holds it
+#: to the prediction; views around the body see it, and 3° there lags a turning walker (4-view demo, 60
 #: frames: 30 mm at 3°, 16 at 10°; four-view mocap, four subjects: 38.3 mm at 3°, 35.8 at 10°).
 ROOT_SIGMA_DEG = (3.0, 10.0)
 
@@ -188,8 +188,9 @@ class Tracker:
         sigma = np.full(len(model.param_names), config.reference_sigma_deg * D)
         sigma[:3] = config.reference_sigma_m
         root = config.reference_sigma_root_deg
-        sigma[3:6] = (ROOT_SIGMA_DEG[len(self.cameras) >= 3] if root is None else root) * D
+        sigma[3:6] = (ROOT_SIGMA_DEG[len(self.cameras) >= SURROUNDING_VIEWS] if root is None else root) * D
         self._reference_sigma = sigma
+        self._terms = config.terms or default_terms(len(self.cameras))
 
     # ------------------------------------------------------------------ one frame
     def step(self, index: int, images, masks=None) -> Step:
@@ -448,7 +449,7 @@ class Tracker:
 
     def _options(self, iterations: int | None = None, reference=None) -> dict:
         cfg = self.config
-        return dict(terms=cfg.terms or default_terms(len(self.cameras)), max_iterations=iterations or cfg.max_iterations,
+        return dict(terms=self._terms, max_iterations=iterations or cfg.max_iterations,
                     reference=reference if cfg.reference else None, reference_sigma=self._reference_sigma,
                     rest=cfg.rest_prior)
 
