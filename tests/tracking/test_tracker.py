@@ -109,6 +109,22 @@ def test_failure_detection():
     assert not tr.failed(fit(0.9, energy=4.5))
 
 
+def test_the_views_around_the_body_fit_without_the_area_and_hold_the_heading_less():
+    """One or two views keep the area term and the root's 3° pull; three or more leave the area out and
+    pull the root by 10°; a setting given in the config wins in any number of views."""
+    cams = DemoSource(frames=1, views=4).cameras
+    for views, terms, root_deg in ((1, ("area", "attraction", "explanation"), 3.0),
+                                   (2, ("area", "attraction", "explanation"), 3.0),
+                                   (3, ("attraction", "explanation"), 10.0), (4, ("attraction", "explanation"), 10.0)):
+        tr = Tracker(MODEL, cams[:views], [SilhouetteExtractor() for _ in range(views)])
+        assert tr._options()["terms"] == terms
+        assert np.allclose(np.degrees(tr._reference_sigma[3:6]), root_deg)
+    tr = Tracker(MODEL, cams, [SilhouetteExtractor() for _ in cams],
+                 config=TrackerConfig(terms=("area", "attraction"), reference_sigma_root_deg=5.0))
+    assert tr._options()["terms"] == ("area", "attraction")
+    assert np.allclose(np.degrees(tr._reference_sigma[3:6]), 5.0)
+
+
 def test_a_restart_of_a_person_still_followed_keeps_the_way_they_faced():
     """Failures until a fresh start: while the subject is followed, the start's headings stay within
     90° of the last fit's (a silhouette cannot tell front from back); once it is not, all of them."""
