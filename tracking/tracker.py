@@ -190,7 +190,7 @@ class Tracker:
         root = config.reference_sigma_root_deg
         sigma[3:6] = (ROOT_SIGMA_DEG[len(self.cameras) >= SURROUNDING_VIEWS] if root is None else root) * D
         self._reference_sigma = sigma
-        self._terms = config.terms or default_terms(len(self.cameras))
+        self._terms = default_terms(len(self.cameras)) if config.terms is None else config.terms
 
     # ------------------------------------------------------------------ one frame
     def step(self, index: int, images, masks=None) -> Step:
