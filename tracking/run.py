@@ -14,10 +14,11 @@ import os
 import sys
 import time
 from dataclasses import asdict, dataclass, field
+from functools import partial
 
 import numpy as np
 
-from silpose.engine import BodyModel, Camera, draw_overlay
+from silpose.engine import BodyModel, Camera, draw_overlay, render_silhouette
 from silpose.engine.metrics import pose_errors
 from silpose.engine.silhouette import SilhouetteExtractor
 from silpose.errors import UserError
@@ -323,10 +324,14 @@ def record_frame(run: Run, frame: Frame, step: Step, *, images: bool) -> tuple[F
         mask = next(fitted) if view_iou is not None else None
         if images:
             view.image, view.silhouette = image, silhouette
+            if res is not None and mask is None:   # a view not fitted: its model mask rendered here (Taichi)
+                mask = render_silhouette(run.model, step.params, cam)
+            # drawn on the log's writer thread, while the tracker goes on (OpenCV and numpy only)
             if res is not None:
-                view.overlay = draw_overlay(image, run.model, step.params, cam, silhouette=silhouette, mask=mask)
-            view.annotations = annotations(run.model, step.params, cam, mask=mask, silhouette=silhouette,
-                                           text=text)
+                view.overlay = partial(draw_overlay, image, run.model, step.params, cam, silhouette=silhouette,
+                                       mask=mask)
+            view.annotations = partial(annotations, run.model, step.params, cam, mask=mask,
+                                       silhouette=silhouette, text=text)
         rec.views.append(view)
     errors = None
     if run.truth is not None:

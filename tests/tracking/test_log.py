@@ -271,6 +271,33 @@ def test_the_writer_thread_writes_what_writing_frame_by_frame_does(tmp_path, rng
     assert len(threads) == 2 * 3 * len(records) and threading.get_ident() not in threads
 
 
+def test_a_deferred_overlay_is_drawn_on_the_writer_thread_into_the_same_file(tmp_path, rng):
+    """A view's overlay given as a function: called by the writer thread, and the file the same, byte
+    for byte, as with the picture given; one that draws no picture stops the writer, said to the caller."""
+    records = [make_record(i, rng) for i in range(3)]
+    drawn_on = []
+
+    def later(picture):
+        drawn_on.append(threading.get_ident())
+        return picture
+
+    for name, deferred in (("given", False), ("deferred", True)):
+        with RunLog(tmp_path / f"{name}.mcap", metadata={"source": "synthetic"}) as log:
+            for rec in records:
+                view = rec.views[0]
+                overlay = (lambda picture=view.overlay: later(picture)) if deferred else view.overlay
+                log.write_frame(FrameRecord(rec.index, rec.time_s, rec.fit, [ViewRecord(
+                    view.name, view.image, view.silhouette, overlay)], rec.parts, rec.joints, rec.ground_truth))
+    given, deferred = (list(LogReader(tmp_path / f"{name}.mcap").messages()) for name in ("given", "deferred"))
+    assert deferred == given
+    assert len(drawn_on) == len(records) and threading.get_ident() not in drawn_on
+    rec = records[0]
+    view = ViewRecord(image=rec.views[0].image, overlay=lambda: np.zeros((4, 4), np.float32))
+    with pytest.raises(RuntimeError, match="overlay must be uint8"):
+        with RunLog(tmp_path / "bad.mcap", metadata={}) as log:
+            log.write_frame(FrameRecord(0, 0.0, rec.fit, [view]))
+
+
 def test_a_full_queue_makes_write_frame_wait(tmp_path, rng, monkeypatch):
     gate = threading.Event()
     patch_imencode(monkeypatch, gate.wait)

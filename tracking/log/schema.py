@@ -20,7 +20,7 @@ run's channels.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -249,14 +249,19 @@ class Annotations:
 class ViewRecord:
     """One view's part of a frame: its name (topics' prefix, images' frame_id), images
     (BGR uint8 ``(H, W, 3)``, the silhouette a bool ``(H, W)`` mask), calibration
-    (written with every frame) and annotations (with the frames whose images are)."""
+    (written with every frame) and annotations (with the frames whose images are).
+
+    ``overlay`` and ``annotations`` may also be functions of no arguments that make
+    them: the log's writer thread calls them, so that drawing (OpenCV, which lets go
+    of the GIL) overlaps the tracker's next frame. They must not touch Taichi, which
+    is not thread-safe, nor anything the caller changes later."""
 
     name: str = CAMERA_FRAME
     image: np.ndarray | None = None
     silhouette: np.ndarray | None = None
-    overlay: np.ndarray | None = None
+    overlay: np.ndarray | Callable[[], np.ndarray] | None = None
     calibration: Calibration | None = None
-    annotations: Annotations | None = None
+    annotations: Annotations | Callable[[], Annotations] | None = None
 
 
 @dataclass

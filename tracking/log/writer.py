@@ -50,10 +50,7 @@ def _check_record(rec: FrameRecord) -> None:
         if not v.name or "/" in v.name:
             raise ValueError(f"frame {rec.index}: view name {v.name!r} must be non-empty, without '/'")
         for name in ("image", "overlay"):
-            img = getattr(v, name)
-            if img is not None and (img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3):
-                raise ValueError(f"frame {rec.index}: view {v.name!r}: {name} must be uint8 (H, W, 3), "
-                                 f"got {img.dtype} {img.shape}")
+            _check_picture(rec.index, v.name, name, getattr(v, name))
         if v.silhouette is not None and (v.silhouette.dtype != bool or v.silhouette.ndim != 2):
             raise ValueError(f"frame {rec.index}: view {v.name!r}: silhouette must be a bool (H, W) mask")
     for p in rec.parts:
@@ -65,6 +62,24 @@ def _check_record(rec: FrameRecord) -> None:
             raise ValueError(f"frame {rec.index}: joint {j.name!r} needs a 4x4 pose")
         if j.parent is not None and j.parent not in names:
             raise ValueError(f"frame {rec.index}: joint {j.name!r} has unknown parent {j.parent!r}")
+
+
+def _check_picture(index: int, view: str, name: str, img) -> None:
+    """A view's picture is BGR uint8 (H, W, 3), or None, or (until the writer draws it) a function."""
+    if img is not None and not callable(img) and (
+            not isinstance(img, np.ndarray) or img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3):
+        raise ValueError(f"frame {index}: view {view!r}: {name} must be uint8 (H, W, 3), "
+                         f"got {getattr(img, 'dtype', type(img).__name__)} {np.shape(img)}")
+
+
+def _drawn(index: int, view: str, name: str, item):
+    """``item``, or what it draws where it is a function (a view's deferred overlay or annotations)."""
+    if not callable(item):
+        return item
+    item = item()
+    if name == "overlay":
+        _check_picture(index, view, name, item)
+    return item
 
 
 def _versions() -> dict[str, str]:
@@ -113,7 +128,8 @@ class RunLog:
     ---------
     :meth:`RunLog.write_frame` only checks a record (and turns its JSON parts into
     text, so that a bad record raises there and writes nothing) and queues it. One
-    writer thread per log encodes the images, builds the messages and writes them,
+    writer thread per log draws the views' deferred overlays and annotations
+    (:class:`~.schema.ViewRecord`), encodes the images, builds the messages and writes them,
     in order, while the caller goes on; at most :data:`QUEUED_FRAMES` frames wait,
     and a further ``write_frame`` blocks until there is room (a slow disk slows the
     tracker instead of filling memory). The writer reads the record later, so its
@@ -298,13 +314,14 @@ class RunLog:
         for v in rec.views:
             if images:
                 for name in IMAGE_KINDS:
-                    img = getattr(v, name)
+                    img = _drawn(rec.index, v.name, name, getattr(v, name))
                     if img is not None:  # the mask losslessly, the pictures as JPEG
                         fmt = "png" if name == "silhouette" else "jpeg"
                         messages.append((view_topic(v.name, name), image_message(
                             t, img, fmt, frame_id=v.name, jpeg_quality=self.jpeg_quality)))
-                if v.annotations is not None:
-                    messages.append((view_topic(v.name, "annotations"), annotations_message(t, v.annotations)))
+                drawn = _drawn(rec.index, v.name, "annotations", v.annotations)
+                if drawn is not None:
+                    messages.append((view_topic(v.name, "annotations"), annotations_message(t, drawn)))
             if v.calibration is not None:
                 messages.append((view_topic(v.name, "calibration"), calibration_message(t, v.calibration)))
         cameras = [v.calibration for v in rec.views if v.calibration is not None]
