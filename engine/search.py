@@ -63,7 +63,13 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
     Parameters
     ----------
     model, camera, silhouette, init
-        As :func:`~silpose.engine.fit.fit_frame`.
+        As :func:`~silpose.engine.fit.fit_frame`; ``init`` may also be a fit's
+        :class:`~silpose.engine.fit.FitResult` (the tracker's, held to its
+        prediction): the first round then samples around its optimum with its
+        H, and refits it (with these ``options``) among the kept hypotheses,
+        instead of fitting from it first, alone, and again at
+        ``max_iterations=0`` for H (the 4-view demo's searches: 150–450 ms of
+        1.4–2.6 s).
     hypotheses : int
         Starts per round: the current best turned about the vertical by each
         of ``turns`` (:func:`heading_turns`), its ``mirror`` image, its kinematic flips (one per
@@ -77,8 +83,9 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
     rounds : int
         Rounds of sampling and refinement. A quarter of a round's samples are
         drawn around a second seed: in the first round the free fit from
-        ``init`` (without a ``continuation``, ``init`` itself, H there), later
-        the best other minimum of the last round. A round that lowers the best
+        ``init`` (without a ``continuation``, ``init`` itself, H there; from a
+        :class:`~silpose.engine.fit.FitResult`, none), later the best other
+        minimum of the last round. A round that lowers the best
         energy so far by less than the fraction ``gain`` (its best is kept all
         the same) doubles the spread of the next; ``patience`` such rounds in
         a row end the search. Basin study, trials 10–49 from 20°, held fits
@@ -152,7 +159,12 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
     rng = np.random.default_rng(seed)
     coarse = screening_model(model)
     halves = [half_resolution(o) for o in observations]
-    if continuation:    # the fit from the held fit leads, the fit from the start seeds (and is kept)
+    fitted, refit = (init, []) if isinstance(init, FitResult) else (None, [])
+    init = init.params if fitted is not None else init
+    if fitted is not None and rounds and np.isfinite(fitted.energy) and fitted.hessian is not None:
+        # a fit's optimum: sampled around with its H, and refitted (free) among the first round's kept
+        best, other, found, refit = fitted, None, [], [init]
+    elif continuation:    # the fit from the held fit leads, the fit from the start seeds (and is kept)
         found = fit_batch(model, cams, observations,
                           [held_fit(model, cams, observations, init, continuation, **options), init], **options)
         best, other = found
@@ -174,14 +186,16 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
         screened = fit_batch(coarse, [o.camera for o in halves], halves, starts,
                              **{**options, "max_iterations": screen_iterations})
         screened.sort(key=lambda r: r.energy)
-        kept = [r.params for r in screened[:keep or max(4, hypotheses // 16)]]
+        kept = refit + [r.params for r in screened[:keep or max(4, hypotheses // 16)]]
         results = fit_batch(model, cams, observations, kept, **{**options, "max_iterations": refine_iterations})
         results.sort(key=lambda r: r.energy)
-        tried += len(starts)
-        found += results
-        gained = results[0].energy < best.energy * (1 - gain)
-        if results[0].energy < best.energy:
+        tried += len(starts) + len(refit)
+        # a given fit's energy is of its own objective, not the search's: the first round's best replaces it
+        gained = not found or results[0].energy < best.energy * (1 - gain)
+        if not found or results[0].energy < best.energy:
             best = results[0]
+        found += results
+        refit = []
         if gained:
             spread, stale = scale, 0
         else:               # nothing (much) better: look farther, ``patience`` times, before giving up

@@ -233,7 +233,7 @@ class Tracker:
         first = self._fit(target, prediction, fits, reference=prediction) if tracking else self.start(target, fits)
         best, restarts = first, 0
         if self.weak(first):                            # look beyond the first fit's (or start's) basin
-            found = self._search(target, first.params, fits, index)
+            found = self._search(target, first, fits, index)
             best, restarts = self.prefer(first, found), found.hypotheses - 1
         recovered = tracking and best is not first      # a start that searched is still a start
         self._fitted = True
@@ -468,8 +468,8 @@ class Tracker:
         fits.append(results[0])  # the batch's timings are shared by its members
         return results
 
-    def _search(self, target: list[Observation], init, fits: list, index: int) -> FitResult:
-        """Covariance-scaled samples, kinematic flips and (in one view) turns around ``init``, refined
+    def _search(self, target: list[Observation], init: FitResult, fits: list, index: int) -> FitResult:
+        """Covariance-scaled samples, kinematic flips and (in one view) turns around the fit ``init``, refined
         in batches (:func:`~silpose.engine.search.search_frame`), without the pull towards the
         prediction: a weak fit may be weak because the prediction is wrong. Held to it (σ 3° for
         the heading), a single view's search never turned a walker that the track had left

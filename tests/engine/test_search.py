@@ -104,6 +104,25 @@ def test_search_finds_no_worse_than_the_fit_and_counts_its_hypotheses(model, cam
         search_frame(model, camera, sil, init, hypotheses=0)
 
 
+def test_a_search_seeded_by_a_fit_samples_around_it_and_refits_it_in_its_batch(model, camera):
+    """From a FitResult (a fit held to another objective, here a strong pull to its start): no fit
+    from it first, the same samples as a search from its optimum would draw with its H, its free
+    refit among the first round's results, and every result of the search's own objective."""
+    truth = model.pose(l_shoulder_x=0.8, l_elbow=0.6, r_hip_x=0.4, root_ry=0.2)
+    sil = render_silhouette(model, truth, camera)
+    opts = dict(terms=("area", "attraction", "explanation"), max_iterations=10)
+    held = fit_frame(model, camera, sil, model.pose(root_ry=0.2), reference=model.pose(root_ry=0.2),
+                     reference_sigma=0.05, **opts)
+    kw = dict(hypotheses=8, rounds=1, refine_iterations=6, seed=3, **opts)
+    res = search_frame(model, camera, sil, held, **kw)
+    assert res.hypotheses == 8 + 1                 # the samples and the seed's refit, no fit before them
+    refit = fit_frame(model, camera, sil, held.params, **{**opts, "max_iterations": 6})
+    assert res.energy <= refit.energy * (1 + 1e-9)   # the seed refitted free is among what it chose from
+    assert "reference" not in res.terms            # the search's objective, not the seed's
+    from_params = search_frame(model, camera, sil, held.params, **kw, continuation=())
+    assert from_params.hypotheses == 1 + 8         # its own fit from there first, then the samples
+
+
 def test_half_resolution_view_sees_the_same_body(model, camera):
     x = model.pose(l_shoulder_x=0.9, r_knee=0.6)
     half = half_resolution(Observation(camera, render_silhouette(model, x, camera), pixel_scale=1.5))
