@@ -37,6 +37,19 @@ def test_results(report):
     assert any(r["ratio_to"] for r in results)
 
 
+def test_the_track_suite_reports_one_view_and_four(tmp_path):
+    """Each view count's frame row with its accuracy and a row per stage, the log's drawing among them."""
+    out = tmp_path / "track.json"
+    assert main(["bench", "--quick", "--suite", "track", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["results"]
+    frames = {r["size"]: r for r in rows if r["task"] == "frame (tracked)"}
+    assert list(frames) == ["demo 5 frames 640x480", "demo 5 frames 640x480, 4 views"]
+    for size, row in frames.items():
+        assert row["accuracy"]["fps_tracked"] > 0 and row["accuracy"]["mean_iou"] > 0.6, row
+        stages = {r["task"] for r in rows if r["size"] == size}
+        assert {"stage extract", "stage fit", "stage log", "stage write"} <= stages
+
+
 def test_unknown_suite(capsys):
     assert main(["bench", "--quick", "--suite", "no-such-suite"]) == 2
     err = capsys.readouterr().err.strip()

@@ -6,11 +6,12 @@ frame (:attr:`Summary.frame_ms`, from the frame in hand to its record queued
 in the log; the first frame, the automatic start, is reported apart; its fps
 is frames over their summed time, restarts included) and,
 from the run log, per stage, with the run's accuracy against the demo's
-truth. Stage "log" builds the frame's record (the 3D scene, the overlay, the
-errors against the truth); "write" is the rest of the frame's wall-clock time,
-handing the record to the log's writer thread (which encodes and writes it
-while the next frame is tracked, and makes ``write_frame`` wait when it falls
-behind). "source" is the demo's own rendering of the frame, which a video
+truth, in one view and in the demo's four. Stage "log" builds the frame's
+record (the 3D scene, the errors against the truth; the overlays and
+annotations go to the log's writer thread as functions, drawn there); "write"
+is the rest of the frame's wall-clock time, handing the record to the log's
+writer thread (which draws, encodes and writes it while the next frame is
+tracked, and makes ``write_frame`` wait when it falls behind). "source" is the demo's own rendering of the frame, which a video
 replaces by decoding. No peer tracks from silhouettes in one call, so the rows
 stand alone.
 """
@@ -24,6 +25,7 @@ from pathlib import Path
 from silpose.tracking.bench import Row, suite
 from silpose.tracking.log import read_log
 from silpose.tracking.run import track
+from silpose.tracking.sources import open_source
 
 
 def _row(task: str, size: str, times: list[float], **extra) -> Row:
@@ -31,14 +33,21 @@ def _row(task: str, size: str, times: list[float], **extra) -> Row:
                max_ms=max(times), repeats=len(times), **extra)
 
 
+#: The demo's views in the suite's runs: one, and the four calibrated cameras around the walker.
+VIEWS = (1, 4)
+
+
 @suite("track")
 def bench_track(quick: bool) -> list[Row]:
-    n = 5 if quick else 30
+    return [row for views in VIEWS for row in _track_rows(5 if quick else 30, views)]
+
+
+def _track_rows(n: int, views: int) -> list[Row]:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.mcap"
-        summary = track(None, path, frames=n, progress=False)
+        summary = track(open_source(None, frames=n, views=views), path, progress=False)
         fits = [f.fit for f in read_log(path)]
-    size = f"demo {n} frames 640x480"
+    size = f"demo {n} frames 640x480" + (f", {views} views" if views > 1 else "")
     tracked = [i for i, f in enumerate(fits) if f["mode"] == "track"] or [0]
     frame = [summary.frame_ms[i] for i in tracked]
     accuracy = {"fps_tracked": round(1e3 * len(frame) / sum(frame), 2), "fps_run": round(summary.fps, 3),
