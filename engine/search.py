@@ -55,7 +55,8 @@ CONTINUATION_DEG = (10.0, 20.0, 40.0)
 
 def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int = 64, rounds: int = 6,
                  scale: float = SCALE, flips: bool = True, turns=None, mirror: bool | None = None,
-                 screen_iterations: int = 3, keep: int | None = None, refine_iterations: int = 10,
+                 screen_iterations: int = 3, screen_views: int | None = 2, keep: int | None = None,
+                 refine_iterations: int = 10,
                  patience: int = 1, gain: float = 0.05, continuation=CONTINUATION_DEG, seed=0,
                  **options) -> FitResult:
     """Fit from ``init``, then search around the optimum with ``hypotheses`` starts per round.
@@ -75,8 +76,9 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
         of ``turns`` (:func:`heading_turns`), its ``mirror`` image, its kinematic flips (one per
         limb whose flip moves its end by more than 2 cm), the rest drawn from
         N(x*, scale² H⁻¹). All are fitted together for ``screen_iterations``
-        on a coarser mesh of the same body (:func:`screening_model`) in the
-        views at half resolution (:func:`half_resolution`), one
+        on a coarser mesh of the same body (:func:`screening_model`) in
+        ``screen_views`` of the views (:func:`screening_views`) at half
+        resolution (:func:`half_resolution`), one
         :func:`~silpose.engine.fit.fit_batch`; the ``keep`` lowest (default
         ``hypotheses // 16``, at least 4) go on for ``refine_iterations`` on
         ``model`` itself (a second one).
@@ -112,6 +114,11 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
         without them, 90 with them; jump 48 and 66).
     screen_iterations, keep, refine_iterations : int
         The two stages of each round's refinement (see ``hypotheses``).
+    screen_views : int, optional
+        How many views the screening ranks in (None: all; see
+        :func:`screening_views`). Two: four-view mocap, four subjects × six
+        clips, 34.3 mm against 35.8 in all four, a 4-view demo search 0.6 s
+        against 0.9–1.1 (run, the one clip worse: 56.4 against 41.2 mm).
     continuation : sequence of float
         The trust regions (degrees) of :func:`held_fit` from ``init``: the search
         goes on from the free fit after them, and keeps the free fit from
@@ -158,7 +165,7 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
     observations = [_observation(c, s) for c, s in zip(cams, sils)]
     rng = np.random.default_rng(seed)
     coarse = screening_model(model)
-    halves = [half_resolution(o) for o in observations]
+    halves = [half_resolution(observations[v]) for v in screening_views(cams, screen_views)]
     fitted, refit = (init, []) if isinstance(init, FitResult) else (None, [])
     init = init.params if fitted is not None else init
     if fitted is not None and rounds and np.isfinite(fitted.energy) and fitted.hessian is not None:
@@ -239,6 +246,27 @@ def held_fit(model: BodyModel, camera, silhouette, init, sigmas_deg=CONTINUATION
         held = {**options, "reference": x, "reference_sigma": np.full(x.size, np.radians(sigma))}
         x = fit_batch(model, camera, silhouette, [x], **held)[0].params
     return x
+
+
+def screening_views(cameras, count: int | None = 2) -> list[int]:
+    """Which views a search ranks its hypotheses in: the first and, of the others, the ``count − 1``
+    whose optical axes are nearest to right angles with its own (all of them where there are no more,
+    or ``count`` is None). Two views at right angles fix the body's depth and heading; ranking in
+    them alone costs half of four views.
+
+    Examples
+    --------
+    >>> from silpose.engine import Camera
+    >>> ring = [Camera.look_at((4 * np.sin(a), 1.5, 4 * np.cos(a)), (0, 1, 0), width=64, height=48)
+    ...         for a in np.radians([0, 180, 100, 250])]
+    >>> screening_views(ring), screening_views(ring, None)     # 100° from the first, not 180° nor 250°
+    ([0, 2], [0, 1, 2, 3])
+    """
+    if count is None or len(cameras) <= count:
+        return list(range(len(cameras)))
+    axis = cameras[0].R[2]
+    rest = sorted(range(1, len(cameras)), key=lambda k: abs(float(axis @ cameras[k].R[2])))
+    return [0] + sorted(rest[:count - 1])
 
 
 def half_resolution(observation: Observation) -> Observation:

@@ -123,6 +123,31 @@ def test_a_search_seeded_by_a_fit_samples_around_it_and_refits_it_in_its_batch(m
     assert from_params.hypotheses == 1 + 8         # its own fit from there first, then the samples
 
 
+def test_the_screening_ranks_in_the_first_view_and_the_one_most_at_right_angles(model, monkeypatch):
+    import silpose.engine.search as search
+
+    ring = [Camera.look_at((4 * np.sin(a), 1.2, 4 * np.cos(a)), (0, 0.9, 0), width=64, height=48)
+            for a in np.radians([0, 170, 95, 260])]
+    truth = model.pose(l_shoulder_x=0.6, r_knee=0.4)
+    sils = [render_silhouette(model, truth, c) for c in ring]
+    batches = []
+    real = search.fit_batch
+
+    def recording(mdl, cams, *args, **kw):
+        batches.append([(c.width, float(c.R[2] @ ring[0].R[2])) for c in cams])
+        return real(mdl, cams, *args, **kw)
+
+    monkeypatch.setattr(search, "fit_batch", recording)
+    kw = dict(hypotheses=4, rounds=1, screen_iterations=1, refine_iterations=1, max_iterations=2, continuation=())
+    for count, expected in ((2, [0, 2]), (None, [0, 1, 2, 3])):
+        batches.clear()
+        search_frame(model, ring, sils, model.pose(), screen_views=count, **kw)
+        screened = [b for b in batches if b[0][0] == 32]      # the half-resolution batch
+        assert len(screened) == 1
+        assert screened[0] == [(32, pytest.approx(float(ring[v].R[2] @ ring[0].R[2]))) for v in expected]
+        assert all(len(b) == 4 for b in batches if b[0][0] == 64)   # the fits in every view
+
+
 def test_half_resolution_view_sees_the_same_body(model, camera):
     x = model.pose(l_shoulder_x=0.9, r_knee=0.6)
     half = half_resolution(Observation(camera, render_silhouette(model, x, camera), pixel_scale=1.5))
