@@ -161,6 +161,8 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
                          f"and {rounds}")
     if not 0.0 <= gain < 1.0:
         raise ValueError(f"gain must be in [0, 1), got {gain}")
+    if screen_views is not None and screen_views < 1:
+        raise ValueError(f"screen_views must be None or >= 1, got {screen_views}")
     cams, sils = _views(camera, silhouette)
     observations = [_observation(c, s) for c, s in zip(cams, sils)]
     rng = np.random.default_rng(seed)

@@ -146,6 +146,8 @@ def test_the_screening_ranks_in_the_first_view_and_the_one_most_at_right_angles(
         assert len(screened) == 1
         assert screened[0] == [(32, pytest.approx(float(ring[v].R[2] @ ring[0].R[2]))) for v in expected]
         assert all(len(b) == 4 for b in batches if b[0][0] == 64)   # the fits in every view
+    with pytest.raises(ValueError, match="screen_views"):
+        search_frame(model, ring, sils, model.pose(), screen_views=0, **kw)
 
 
 def test_half_resolution_view_sees_the_same_body(model, camera):
