@@ -168,8 +168,8 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
     rng = np.random.default_rng(seed)
     coarse = screening_model(model)
     halves = [half_resolution(observations[v]) for v in screening_views(cams, screen_views)]
-    fitted, refit = (init, []) if isinstance(init, FitResult) else (None, [])
-    init = init.params if fitted is not None else init
+    fitted = init if isinstance(init, FitResult) else None
+    init, refit = (init if fitted is None else fitted.params), []   # refit: starts refined with round 1's kept
     if fitted is not None and rounds and np.isfinite(fitted.energy) and fitted.hessian is not None:
         # a fit's optimum: sampled around with its H, and refitted (free) among the first round's kept
         best, other, found, refit = fitted, None, [], [init]

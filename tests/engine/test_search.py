@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from silpose.engine import BodyModel, Camera, fit_frame, iou, render_silhouette, search_frame
+from silpose.engine import search
 from silpose.engine.observation import Observation
 from scipy.spatial.transform import Rotation
 
@@ -124,8 +125,6 @@ def test_a_search_seeded_by_a_fit_samples_around_it_and_refits_it_in_its_batch(m
 
 
 def test_the_screening_ranks_in_the_first_view_and_the_one_most_at_right_angles(model, monkeypatch):
-    import silpose.engine.search as search
-
     ring = [Camera.look_at((4 * np.sin(a), 1.2, 4 * np.cos(a)), (0, 0.9, 0), width=64, height=48)
             for a in np.radians([0, 170, 95, 260])]
     truth = model.pose(l_shoulder_x=0.6, r_knee=0.4)
