@@ -63,9 +63,10 @@ def test_batched_sampling_is_sampling_of_the_concatenated_points(placements):
     value, grad, hess = sample_field(field, pts)
     k = len(pts) // 7
     v1, g1, h1 = sample_field(field, pts[:k])     # a short run (serial) against the long one (parallel)
-    np.testing.assert_array_equal(value[:k], v1)
-    np.testing.assert_array_equal(grad[:k], g1)
-    np.testing.assert_array_equal(hess[:k], h1)
+    # the same to rounding: on an AMD EPYC the two compiled loops differ in the last bits
+    # (3.6e-15 of values up to 9); on the machines before it they were equal bit for bit
+    for long, short in ((value[:k], v1), (grad[:k], g1), (hess[:k], h1)):
+        np.testing.assert_allclose(long, short, rtol=1e-13, atol=1e-13)
 
 
 @pytest.mark.parametrize("shared_local", [True, False])
