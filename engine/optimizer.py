@@ -152,7 +152,11 @@ def minimize(evaluate: Callable[[np.ndarray], Evaluation], x0, lower, upper, *,
     ``−(gᵀd + ½ dᵀHd)`` for the projected step ``d``, decides: ``ρ > 1e-4``
     accepts and scales ``λ`` by ``max(1/3, 1 − (2ρ − 1)³)`` (shrinks it for
     ``ρ > ½``); a rejection multiplies ``λ`` by ``ν`` and doubles ``ν``
-    (Nielsen's rule). ``H`` is assumed symmetric.
+    (Nielsen's rule) and halves the trust region: ``λ`` is then doubled,
+    without an evaluation, until the next step is at most half as long as the
+    rejected one (Moré 1978). Nielsen's rule alone spent up to six evaluations
+    on nearly the same step while ``λ`` was far below ``H``'s scale.
+    ``H`` is assumed symmetric.
 
     References
     ----------
@@ -161,6 +165,8 @@ def minimize(evaluate: Callable[[np.ndarray], Evaluation], x0, lower, upper, *,
     R. Fletcher, *Practical Methods of Optimization*, Wiley, 1987.
     H. B. Nielsen, "Damping parameter in Marquardt's method", IMM-REP-1999-05,
     Technical University of Denmark, 1999.
+    J. J. Moré, "The Levenberg–Marquardt algorithm: implementation and theory",
+    Numerical Analysis, LNM 630, Springer, 1978.
     """
     batch = None if callback is None else (lambda member, x, record: callback(x, record))
     return minimize_batch(lambda xs, members: [evaluate(x) for x in xs], [x0], lower, upper,
@@ -173,6 +179,7 @@ class _Descent:
 
     def __init__(self, x, ev: Evaluation, lam0: float):
         self.x, self.ev, self.lam, self.nu = x, ev, float(lam0), 2.0
+        self.radius = np.inf   # after a rejection: the longest next step (half the rejected one)
         self.history: list[dict] = []
         self.extend, self.streak = None, 0   # the last step, to try again when it did better than predicted
         self.status = None if _finite(ev) else "nonfinite_start"
@@ -204,8 +211,9 @@ class _Descent:
                 self.extend = trial_x - x if ratio > _EXTEND and not stop else None
                 self.streak = 0
                 self.lam = max(self.lam * max(1 / 3, 1 - (2 * ratio - 1) ** 3), _LAM_MIN)
-                self.nu = 2.0
+                self.radius, self.nu = np.inf, 2.0
             else:
+                self.radius = 0.5 * record["step_norm"]
                 self.lam, self.nu = self.lam * self.nu, self.nu * 2
         if accepted:
             self.x, self.ev = trial_x, trial
@@ -260,8 +268,8 @@ def minimize_batch(evaluate: Callable[[list], list], x0, lower, upper, *, max_it
                 trials.append((m, np.clip(run.x + run.extend, lower, upper), None, free))
             else:
                 steps.append((m, free))
-        solved = _steps([(runs[m].ev, runs[m].x, free, runs[m].lam) for m, free in steps], lower, upper,
-                        scaling, lam_max, xtol)
+        solved = _steps([(runs[m].ev, runs[m].x, free, runs[m].lam, runs[m].radius) for m, free in steps],
+                        lower, upper, scaling, lam_max, xtol)
         for (m, free), (trial_x, predicted, lam, stop) in zip(steps, solved):
             runs[m].lam = lam
             if stop:
@@ -386,13 +394,14 @@ def _bounded_steps(H, G, w, lam, x, free, lower, upper):
 
 
 def _steps(members, lower, upper, scaling, lam_max, xtol):
-    """Per member ``(ev, x, free, λ)``: solve ``(H + λW) δ = −g`` on the free parameters and project
-    ``x + δ`` into the box, all members' systems together.
+    """Per member ``(ev, x, free, λ, radius)``: solve ``(H + λW) δ = −g`` on the free parameters and
+    project ``x + δ`` into the box, all members' systems together.
 
     ``λ`` is raised tenfold while ``H + λW`` is not positive definite or the
     projected step is not predicted to lower the energy (projection can spoil
     a Newton-like step; a larger ``λ`` turns it towards the projected
-    gradient, which always descends). Returns per member ``(trial, predicted, λ, None)``,
+    gradient, which always descends), and doubled while the step is longer
+    than ``radius`` (the trust region after a rejection). Returns per member ``(trial, predicted, λ, None)``,
     or ``(None, None, λ, stop)`` with ``stop`` ``"xtol"`` or ``"lam_max"``.
     """
     out = [None] * len(members)
@@ -403,6 +412,7 @@ def _steps(members, lower, upper, scaling, lam_max, xtol):
     x = np.stack([m[1] for m in members])
     free = np.stack([m[2] for m in members])
     lam = np.array([m[3] for m in members], dtype=np.float64)
+    radius = np.array([m[4] for m in members], dtype=np.float64)
     diag = np.diagonal(H, axis1=1, axis2=2)
     mean = np.array([np.mean(np.abs(dg[f])) if f.any() else 1.0 for dg, f in zip(diag, free)])
     mean[~(mean > 0)] = 1.0
@@ -421,10 +431,10 @@ def _steps(members, lower, upper, scaling, lam_max, xtol):
                     out[m] = (None, None, lam[m], "xtol")
                     continue
                 predicted = -(G[m] @ d[i] + 0.5 * d[i] @ H[m] @ d[i])
-                if predicted > 0:   # x + d may round past a bound
+                if predicted > 0 and np.linalg.norm(d[i]) <= radius[m]:   # x + d may round past a bound
                     out[m] = (np.clip(x[m] + d[i], lower, upper), predicted, lam[m], None)
                     continue
-            lam[m] *= 10.0
+            lam[m] *= 2.0 if ok[i] and predicted > 0 else 10.0
             if lam[m] > lam_max:
                 out[m] = (None, None, lam[m], "lam_max")
             else:

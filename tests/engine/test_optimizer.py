@@ -139,6 +139,24 @@ def test_lambda_shrinks_on_good_steps_and_grows_on_rejected():
     assert all(b["energy"] == a["energy"] for a, b in pairs if not b["accepted"])
 
 
+def test_a_rejection_halves_the_trust_region_without_an_evaluation():
+    # the Hessian underestimates the curvature a hundredfold: every undamped step overshoots
+    calls = []
+
+    def evaluate(x):
+        calls.append(x.copy())
+        return Evaluation(50 * (x[0] - 1) ** 2, np.array([100 * (x[0] - 1)]), np.array([[1.0]]))
+
+    result = minimize(evaluate, [0.0], -1e3, 1e3, lam0=1e-6, max_iterations=100)
+    hist = result.history
+    assert result.converged and result.x[0] == pytest.approx(1.0, abs=1e-6)
+    assert len(calls) == len(hist) + 1                  # one evaluation per trial step, no more
+    after = [(a, b) for a, b in zip(hist, hist[1:]) if not a["accepted"]]
+    assert after
+    # (a fixed factor on λ tries nearly the same step again while λ is far below H's scale)
+    assert all(b["step_norm"] <= 0.5 * a["step_norm"] * (1 + 1e-12) for a, b in after)
+
+
 def test_non_finite_trial_energy_is_a_rejected_step():
     # the Hessian underestimates the curvature a hundredfold: the first steps
     # overshoot into the region where the energy is NaN
