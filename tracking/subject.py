@@ -147,20 +147,19 @@ class SubjectTracker:
         self._others |= np.count_nonzero(stats[ids, cv2.CC_STAT_AREA] >= cfg.others_area * self._area()) > 1
         if self.state == "lost":
             return self._reacquire(labels, stats, centroids, ids, image, empty)
-        best, best_key = None, None
         predicted, expected_area = self._predicted_centroid(expected), max(int(expected.sum()), 1)
         covered = np.bincount(labels[expected], minlength=n)     # each blob's pixels on the expectation
+        near_blobs = []                                          # (overlap, -offset, k)
         for k in ids:
             overlap = float(covered[k]) / expected_area
             offset = np.linalg.norm(centroids[k] - predicted) / self._height()
-            if overlap < cfg.min_overlap and offset > cfg.max_offset:
-                continue
-            key = (overlap, -offset)
-            if best_key is None or key > best_key:
-                best, best_key = (k, overlap), key
-        if best is None:
+            if overlap >= cfg.min_overlap or offset <= cfg.max_offset:
+                near_blobs.append((overlap, -offset, k))
+        if not near_blobs:
             return self._lose(len(ids), empty)
-        k, overlap = best
+        if self.state == "merged" and len(near_blobs) > 1:
+            near_blobs = self._out_of_merge(near_blobs, labels, stats, image)
+        overlap, _, k = max(near_blobs, key=lambda b: b[:2])
         blob = labels == k
         grow = max(1, int(round(cfg.merge_margin * self._height())))
         alone = self._alone(stats, [k])
@@ -262,6 +261,17 @@ class SubjectTracker:
         return empty, SubjectState("lost", candidates, colour, None, None)
 
     # ------------------------------------------------------------------ pieces
+    def _out_of_merge(self, near_blobs, labels, stats, image) -> list:
+        """Of the blobs near where the subject should be as a merge splits, those of one person's size
+        (:meth:`_alone`) and the subject's colours, if any: the prediction, fitted to the merged pixels,
+        is a poor guide then (vtest from frame 480: at the split the subject's blob and one of two
+        others covered the prediction alike, 0.36 each, and the nearer centre was the others')."""
+        cfg = self.config
+        single = [b for b in near_blobs
+                  if stats[b[2], cv2.CC_STAT_AREA] <= cfg.merge_ratio * self._alone(stats, [b[2]])
+                  and self.appearance.distance(image, labels == b[2]) <= self._colour_limit(cfg.max_colour)]
+        return single or near_blobs
+
     def _pieces(self, labels, stats, k, region, image) -> np.ndarray:
         """Which components (bool per label) other than ``k`` lie ``piece_inside`` in ``region``
         with ``piece_colour`` of their pixels of the subject's colours."""

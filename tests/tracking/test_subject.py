@@ -237,3 +237,27 @@ def test_a_subject_always_cut_by_an_edge_is_still_taken_back():
     """Feet out of view all along (the bottom edge): a blob cut there is no reason to doubt it."""
     assert _lost_then(slice(20, 60), (46, 56)) == ["reacquired"]
     assert _lost_then(slice(20, 60), (52, 60)) == ["lost"]         # the right edge, which it was not cut by
+
+
+def test_out_of_a_merge_the_blob_of_one_person_with_its_colours_is_the_subject():
+    """vtest from frame 480: the subject walks into two others and out again. Fitted to the merged
+    pixels, the prediction lies more on the pair than on the subject as they split; the pair's blob,
+    two people's size, is not the subject."""
+    def image(x0, pair_x0=None):
+        img = np.concatenate([_striped(x0, 30), np.zeros((80, 40, 3), np.uint8)], axis=1)   # 140 px wide
+        if pair_x0 is not None:
+            img[10:70, pair_x0:pair_x0 + 24] = (200, 120, 0)                   # two people side by side
+        return img
+    tracker = SubjectTracker(SubjectConfig(min_area=50))
+    first = image(20)
+    tracker.choose(first.any(axis=2), first, roi=(15, 5, 25, 70))
+    for k in range(1, 7):
+        img = image(20 + k)
+        assert tracker.choose(img.any(axis=2), img)[1].state == "tracking"
+    merged = image(27, pair_x0=39)
+    assert tracker.choose(merged.any(axis=2), merged)[1].state == "merged"
+    split = image(28, pair_x0=42)
+    prior = np.zeros(split.shape[:2], bool)
+    prior[10:70, 36:60] = True                                                  # drawn onto the pair
+    mask, state = tracker.choose(split.any(axis=2), split, prior)
+    assert mask[10:70, 28:40].all() and not mask[:, 42:].any(), state
