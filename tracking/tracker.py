@@ -184,7 +184,7 @@ class Tracker:
         self._size_samples: list = []
         self._seen_views: list = []
         self._facing: float | None = None     # heading (rad) a restart of a still-followed person keeps to
-        self._rest = model.rest_pose()
+        self._rest, self._resized = model.rest_pose(), False   # resized in one view: no reference next
         sigma = np.full(len(model.param_names), config.reference_sigma_deg * D)
         sigma[:3] = config.reference_sigma_m
         root = config.reference_sigma_root_deg
@@ -230,7 +230,9 @@ class Tracker:
         lap("smooth")
         fits: list[FitResult] = []
         mode = "track" if tracking else "start"
-        first = self._fit(target, prediction, fits, reference=prediction) if tracking else self.start(target, fits)
+        # in one view, a prediction from another body's poses (just resized) stands it at that body's depth
+        reference, self._resized = (None if self._resized else prediction), False
+        first = self._fit(target, prediction, fits, reference=reference) if tracking else self.start(target, fits)
         best, restarts = first, 0
         if self.weak(first):                            # look beyond the first fit's (or start's) basin
             found = self._search(target, first, fits, index)
@@ -302,10 +304,12 @@ class Tracker:
 
     def resize(self, model: BodyModel, rest: np.ndarray) -> None:
         """Track on with another body (same parameter layout): its shape and proportions
-        replace those of the good poses kept, the joint parameters stay."""
+        replace those of the good poses kept, the joint parameters stay. In one view the next fit has no
+        reference: the root stood where the old body fitted, nearer or farther than the new one does (views
+        around the body fix its place: free there, 4-view mocap did worse, 39.5 mm against 33.3)."""
         keep = ~model.joint_mask
         self.good = deque([(i, np.where(keep, rest, x)) for i, x in self.good], maxlen=self.good.maxlen)
-        self.model, self._rest = model, rest.copy()
+        self.model, self._rest, self._resized = model, rest.copy(), len(self.cameras) == 1
 
     def _extract(self, images: list, priors: list, masks=None) -> tuple[list, list, list]:
         """Each view's raw silhouette, subject and identity state: the chosen person's pixels

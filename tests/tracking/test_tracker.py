@@ -277,3 +277,22 @@ def test_a_turning_walker_is_followed_round_the_turn(tmp_path):
     assert np.mean([f.fit["iou"] for f in frames[-50:]]) >= 0.85
     ry = MODEL.index["root_ry"]
     assert abs(np.degrees(frames[-1].fit["params"][ry] - demo.truth(149)[ry])) < 30
+
+
+def test_after_a_resize_the_next_fit_has_no_reference(monkeypatch):
+    """The poses kept are of the body before: its root stood where that body's silhouette fitted
+    (nearer or farther along the ray than the new body's), and 5 cm of pull held the next fits there."""
+    from silpose.engine.body_size import scaled_body
+
+    demo = DemoSource(frames=3)
+    tr = Tracker(MODEL, demo.camera, SilhouetteExtractor(demo.background), config=QUICK_START,
+                 init=truth_pose(demo, 0))
+    referenced, fit = [], tr._fit
+    monkeypatch.setattr(tr, "_fit", lambda *a, reference=None, **k: referenced.append(reference is not None)
+                        or fit(*a, reference=reference, **k))
+    frames = list(demo)
+    tr.step(0, frames[0].image)
+    tr.resize(*scaled_body(MODEL, 0.95, 1.0))
+    tr.step(1, frames[1].image)
+    tr.step(2, frames[2].image)
+    assert referenced == [True, False, True]
