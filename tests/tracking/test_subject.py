@@ -186,6 +186,18 @@ def test_a_head_split_off_by_a_collar_is_the_subjects():
     assert not narrow.choose(img.any(axis=2), img, roi=roi)[0][7:19].any()
 
 
+def _tracked(image, x0, roi):
+    """A tracker that took ``image(x0)``'s subject in ``roi`` and followed it alone for 6 frames, a pixel
+    to the right each."""
+    tracker = SubjectTracker(SubjectConfig(min_area=50))
+    first = image(x0)
+    tracker.choose(first.any(axis=2), first, roi=roi)
+    for k in range(1, 7):
+        img = image(x0 + k)
+        assert tracker.choose(img.any(axis=2), img)[1].state == "tracking"
+    return tracker
+
+
 def test_two_alike_people_one_nearer_and_overlapping_are_a_merge():
     """vtest, frame 600 on: two men in dark clothes walk side by side, the nearer one lower in the
     image. Their blob is 1.24 × one man's height; taken for one man nearer the camera (the area one
@@ -198,12 +210,7 @@ def test_two_alike_people_one_nearer_and_overlapping_are_a_merge():
         if other:
             img[32:82, x0 + 8:x0 + 20] = (60, 60, 70)
         return img
-    tracker = SubjectTracker(SubjectConfig(min_area=50))
-    first = image(30)
-    tracker.choose(first.any(axis=2), first, roi=(25, 15, 22, 60))
-    for k in range(1, 7):
-        img = image(30 + k)
-        assert tracker.choose(img.any(axis=2), img)[1].state == "tracking"
+    tracker = _tracked(image, 30, roi=(25, 15, 22, 60))
     both = image(37, other=True)
     assert tracker.choose(both.any(axis=2), both)[1].state == "merged"
 
@@ -248,12 +255,7 @@ def test_out_of_a_merge_the_blob_of_one_person_with_its_colours_is_the_subject()
         if pair_x0 is not None:
             img[10:70, pair_x0:pair_x0 + 24] = (200, 120, 0)                   # two people side by side
         return img
-    tracker = SubjectTracker(SubjectConfig(min_area=50))
-    first = image(20)
-    tracker.choose(first.any(axis=2), first, roi=(15, 5, 25, 70))
-    for k in range(1, 7):
-        img = image(20 + k)
-        assert tracker.choose(img.any(axis=2), img)[1].state == "tracking"
+    tracker = _tracked(image, 20, roi=(15, 5, 25, 70))
     merged = image(27, pair_x0=39)
     assert tracker.choose(merged.any(axis=2), merged)[1].state == "merged"
     split = image(28, pair_x0=42)
