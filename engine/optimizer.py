@@ -401,8 +401,9 @@ def _steps(members, lower, upper, scaling, lam_max, xtol):
     projected step is not predicted to lower the energy (projection can spoil
     a Newton-like step; a larger ``λ`` turns it towards the projected
     gradient, which always descends), and doubled while the step is longer
-    than ``radius`` (the trust region after a rejection). Returns per member ``(trial, predicted, λ, None)``,
-    or ``(None, None, λ, stop)`` with ``stop`` ``"xtol"`` or ``"lam_max"``.
+    than ``radius`` (the trust region after a rejection). Returns per member
+    ``(trial, predicted, λ, None)``, or ``(None, None, λ, stop)`` with ``stop``
+    ``"xtol"`` or ``"lam_max"``.
     """
     out = [None] * len(members)
     if not members:

@@ -230,8 +230,7 @@ class Tracker:
         lap("smooth")
         fits: list[FitResult] = []
         mode = "track" if tracking else "start"
-        # in one view, a prediction from another body's poses (just resized) stands it at that body's depth
-        reference, self._resized = (None if self._resized else prediction), False
+        reference, self._resized = (None if self._resized else prediction), False   # see resize()
         first = self._fit(target, prediction, fits, reference=reference) if tracking else self.start(target, fits)
         best, restarts = first, 0
         if self.weak(first):                            # look beyond the first fit's (or start's) basin
