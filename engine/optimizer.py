@@ -175,7 +175,7 @@ def minimize(evaluate: Callable[[np.ndarray], Evaluation], x0, lower, upper, *,
 
 
 class _Descent:
-    """One member's trust-region LM state (estimate, damping, trust radius, history) and what it does with a trial."""
+    """One member's LM state (estimate, damping, trust radius, history) and what it does with a trial."""
 
     def __init__(self, x, ev: Evaluation, lam0: float):
         self.x, self.ev, self.lam, self.nu = x, ev, float(lam0), 2.0
