@@ -41,6 +41,7 @@ import math
 import statistics
 import time
 from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -66,6 +67,8 @@ D = math.pi / 180
 #: to the prediction; views around the body see it, and 3° there lags a turning walker (4-view demo, 60
 #: frames: 30 mm at 3°, 16 at 10°; four-view mocap, four subjects: 38.3 mm at 3°, 35.8 at 10°).
 ROOT_SIGMA_DEG = (3.0, 10.0)
+#: The threads that extract the views of a frame (each view its own extractor and subject tracker).
+_EXTRACTION = ThreadPoolExecutor(max_workers=4, thread_name_prefix="silpose-extract")
 
 
 @dataclass(frozen=True)
@@ -314,20 +317,17 @@ class Tracker:
         """Each view's raw silhouette, subject and identity state: the chosen person's pixels
         among the foreground's blobs (:class:`~silpose.tracking.subject.SubjectTracker`: the
         ``roi``'s blob in the first view of the first frame, then gated by the prior, colour
-        and motion; only the prior's pixels of a merged blob; nothing when lost)."""
-        raws, subjects, identities = [], [], []
-        for v, (extractor, image, prior) in enumerate(zip(self.extractors, images, priors)):
+        and motion; only the prior's pixels of a merged blob; nothing when lost). Views of their
+        own extractors are extracted in threads (OpenCV and numpy's array work frees the GIL)."""
+        def view(v):
             roi = self.roi if not self._fitted and v == 0 else None   # the user's box picks the subject
-            if masks is None:
-                foreground = extractor.segment(image)
-            else:
-                foreground = clean(np.asarray(masks[v] if not isinstance(masks, np.ndarray) else masks, bool),
-                                   extractor.morphology)
-            raw, state = self.identity[v].choose(foreground, image, prior, roi)
-            raws.append(raw)
-            subjects.append(state.subject(raw))
-            identities.append(state)
-        return raws, subjects, identities
+            foreground = self.extractors[v].segment(images[v]) if masks is None else clean(
+                np.asarray(masks[v] if not isinstance(masks, np.ndarray) else masks, bool), self.extractors[v].morphology)
+            raw, state = self.identity[v].choose(foreground, images[v], priors[v], roi)
+            return raw, state.subject(raw), state
+        apart = len(images) > 1 and len({id(e) for e in self.extractors}) == len(images)
+        done = list((_EXTRACTION.map if apart else map)(view, range(len(images))))
+        return [d[0] for d in done], [d[1] for d in done], [d[2] for d in done]
 
     def _judge(self, index: int, best: FitResult, *, recovered: bool) -> str:
         """The frame's status; a good fit joins the track, a failed one counts towards a restart."""

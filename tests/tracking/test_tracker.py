@@ -1,5 +1,7 @@
 """The tracker on the built-in demo: prediction, automatic start, failures, the run log, the CLI."""
 
+import threading
+
 import numpy as np
 import pytest
 
@@ -14,6 +16,7 @@ from silpose.tracking.sources import Frame
 from silpose.engine.metrics import pose_errors
 from silpose.tracking.run import track
 from silpose.tracking.start import headings_facing
+from silpose.tracking import tracker as tracker_module
 from silpose.tracking.tracker import Tracker, TrackerConfig
 
 MODEL = BodyModel.default()
@@ -123,6 +126,35 @@ def test_the_views_around_the_body_fit_without_the_area_and_hold_the_heading_les
                  config=TrackerConfig(terms=("area", "attraction"), reference_sigma_root_deg=5.0))
     assert tr._options()["terms"] == ("area", "attraction")
     assert np.allclose(np.degrees(tr._reference_sigma[3:6]), 5.0)
+
+
+def test_the_views_are_extracted_in_threads_as_one_after_another(monkeypatch):
+    """Views of their own extractors go through the extraction threads, and come out as they would
+    one after another: the same silhouettes, subjects and fits."""
+    pool, workers = tracker_module._EXTRACTION, set()
+
+    class Noted:      # the tracker's threads, noting which ran each view
+        def map(self, fn, items):
+            def noted(v):
+                workers.add(threading.get_ident())
+                return fn(v)
+            return pool.map(noted, items)
+
+    class Serial:
+        map = staticmethod(map)
+
+    demo = DemoSource(frames=2, views=2, start=30)
+    frames, runs = list(demo), []
+    for executor in (Noted(), Serial()):
+        monkeypatch.setattr(tracker_module, "_EXTRACTION", executor)
+        tr = Tracker(MODEL, demo.cameras, [SilhouetteExtractor(b) for b in demo.backgrounds],
+                     config=QUICK_START, init=truth_pose(demo, 30))
+        runs.append([tr.step(f.index, f.views) for f in frames])
+    assert workers and threading.get_ident() not in workers
+    for threaded, serial in zip(*runs):
+        assert all(np.array_equal(a, b) for a, b in zip(threaded.silhouettes, serial.silhouettes))
+        assert [s.area for s in threaded.subjects] == [s.area for s in serial.subjects]
+        assert np.array_equal(threaded.params, serial.params)
 
 
 def test_a_restart_of_a_person_still_followed_keeps_the_way_they_faced():
