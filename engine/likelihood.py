@@ -95,7 +95,6 @@ class ModelView:
 
     projection: ModelProjection
     raster: Raster
-    visibility: Visibility
     triangles: np.ndarray
     batch: "_Batch"                     # what is computed for all members of the batch at once
     member: int = 0
@@ -107,6 +106,12 @@ class ModelView:
     @property
     def J(self) -> NodeJacobian:
         return self.projection.jacobian
+
+    @property
+    def visibility(self) -> Visibility:
+        """The visible nodes and triangles and their area (paper 4.1), found for every member of
+        the batch at the first member's request: only the area term asks."""
+        return self.batch.visibility()[self.member]
 
     def sample(self, field: Field, hessian: bool = False):
         """``field`` at the nodes in front of the camera where it is not zero (sampled for every member
@@ -126,11 +131,20 @@ class _Batch:
     fields sampled at the in-front nodes (one launch per field), the nodes nearest the pixels the
     model misses (one launch for every camera whose pixels it knows)."""
 
-    def __init__(self, xy, front, rasters, seen_by):
+    def __init__(self, model: BodyModel, xy, depth, front, rasters, seen_by, near: float):
+        self.model, self.depth, self.near = model, depth, near
         self.xy, self.front, self.rasters = xy, front, rasters   # (B, N, 2) image points, (B, N) in front
         self.seen_by = seen_by                                   # (B,) which camera sees each member
         self.pixels = {}      # camera → its silhouette's pixels, where known (:func:`evaluate_batch`)
         self._done = {}
+
+    def visibility(self) -> list[Visibility]:
+        """Every member's :func:`~silpose.kernels.visible_area`, in one launch."""
+        if "visibility" not in self._done:
+            model = self.model
+            self._done["visibility"] = visible_area(self.rasters, self.xy, self.depth, model.triangles,
+                                                    incident=model.incidence, near=self.near)
+        return self._done["visibility"]
 
     def _members(self, member: int) -> np.ndarray:
         return np.flatnonzero(self.seen_by == self.seen_by[member])
@@ -207,12 +221,10 @@ def view_models(model: BodyModel, params, camera, columns=None, kinematics=None)
     xy = np.stack([p.xy for p in projections])
     depth = np.stack([p.depth for p in projections])
     rasters = rasterize_nodes(model, xy, depth, first)
-    visible = visible_area(rasters, xy, depth, model.triangles, incident=model.incidence, near=first.near)
     first_seen = {id(c): k for k, c in reversed(list(enumerate(cams)))}
     seen_by = np.array([first_seen[id(c)] for c in cams] if len(cams) > 1 else [0] * len(projections))
-    batch = _Batch(xy, np.stack([p.in_front for p in projections]), rasters, seen_by)
-    return [ModelView(p, r, v, model.triangles, batch, b)
-            for b, (p, r, v) in enumerate(zip(projections, rasters, visible))]
+    batch = _Batch(model, xy, depth, np.stack([p.in_front for p in projections]), rasters, seen_by, first.near)
+    return [ModelView(p, r, model.triangles, batch, b) for b, (p, r) in enumerate(zip(projections, rasters))]
 
 
 def _scale(sigma: float) -> float:
