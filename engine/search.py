@@ -55,8 +55,8 @@ CONTINUATION_DEG = (10.0, 20.0, 40.0)
 
 def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int = 64, rounds: int = 6,
                  scale: float = SCALE, flips: bool = True, turns=None, mirror: bool | None = None,
-                 screen_iterations: int = 3, screen_views: int | None = 2, keep: int | None = None,
-                 refine_iterations: int = 10,
+                 resets: int | None = None, screen_iterations: int = 3, screen_views: int | None = 2,
+                 keep: int | None = None, refine_iterations: int = 10,
                  patience: int = 1, gain: float = 0.05, continuation=CONTINUATION_DEG, seed=0,
                  **options) -> FitResult:
     """Fit from ``init``, then search around the optimum with ``hypotheses`` starts per round.
@@ -74,8 +74,8 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
     hypotheses : int
         Starts per round: the current best turned about the vertical by each
         of ``turns`` (:func:`heading_turns`), its ``mirror`` image, its kinematic flips (one per
-        limb whose flip moves its end by more than 2 cm), the rest drawn from
-        N(x*, scale² H⁻¹). All are fitted together for ``screen_iterations``
+        limb whose flip moves its end by more than 2 cm), ``resets`` with one limb drawn anew
+        (:func:`limb_resets`), the rest drawn from N(x*, scale² H⁻¹). All are fitted together for ``screen_iterations``
         on a coarser mesh of the same body (:func:`screening_model`) in
         ``screen_views`` of the views (:func:`screening_views`) at half
         resolution (:func:`half_resolution`), one
@@ -101,6 +101,13 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
         72 mm); in one view they hardly do, and the search took the mirror for
         small gains in energy (eight clips, two subjects: 268 mm without it, 282
         with it).
+    resets : int, optional
+        Starts per round with one limb's angles drawn uniformly within its limits
+        (:func:`limb_resets`). By default, in several views half of those left after the turns,
+        the mirror and the flips, and in one view none (there a limb drawn anew explains one
+        silhouette about as well in many configurations). Four-view mocap, four subjects: 33.3 mm
+        on average over the six clips without them, 29.9 with them (every clip as good or better;
+        kick 34.7 → 26.0, run 46.2 → 42.4).
     scale : float
         Inflation of the sampling standard deviations (steps capped at
         :data:`MAX_TURN` radians per angle and :data:`MAX_SHIFT` m for the root).
@@ -188,6 +195,8 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
         starts = heading_turns(model, best.params, turns) + ([mirror_pose(model, best.params)] if mirror else [])
         starts += kinematic_flips(model, best.params, cams[0].center) if flips else []
         starts = starts[:hypotheses]
+        starts += limb_resets(model, best.params, (hypotheses - len(starts)) // 2 if resets is None else
+                              min(resets, hypotheses - len(starts)), rng, cols) if len(cams) > 1 or resets else []
         n = hypotheses - len(starts)
         share = n // 4 if other is not None and other.hessian is not None else 0
         starts += covariance_samples(model, best, n - share, spread, rng, cols, chains=True)
@@ -326,6 +335,38 @@ def covariance_samples(model: BodyModel, result: FitResult, n: int, scale: float
     for d in np.clip(delta, -cap, cap):
         x = result.params.copy()
         x[cols] = np.clip(x[cols] + d, lo[cols], hi[cols])
+        out.append(x)
+    return out
+
+
+def limb_resets(model: BodyModel, params, n: int, rng, columns=None) -> list:
+    """``n`` starts, each ``params`` with the estimated angles of one limb (start i: limb i mod L
+    of :func:`chain_parameters`, the arms and legs) drawn uniformly within their limits.
+
+    A limb fitted in the wrong configuration (an arm raised forward for one raised sideways,
+    the elbow bent the other way) sits in a basin of its own that no local step leaves, and
+    covariance samples around it, capped at :data:`MAX_TURN`, stay in it: the four-view
+    mocap's kick, subject 0, kept its left elbow 27–40 cm off for 47 frames though the true
+    arm explained all four silhouettes better (energy 2.66 against 4.49 from the start's pose).
+    Of 40 uniform draws of that arm, 3 fitted to an energy under 3.5, the best 16 mm from it.
+
+    Examples
+    --------
+    >>> model = BodyModel.default(rings=6, segments=8)
+    >>> x = model.pose()
+    >>> starts = limb_resets(model, x, 4, np.random.default_rng(0))
+    >>> [model.param_names[np.flatnonzero(y != x)[0]] for y in starts]   # the first angle each drew
+    ['l_shoulder_z', 'l_hip_x', 'r_shoulder_z', 'r_hip_x']
+    """
+    cols = np.flatnonzero(model.estimated) if columns is None else np.asarray(columns, dtype=int)
+    chains = [c[np.isin(c, cols)] for c in chain_parameters(model)[:-2]]   # the limbs: not the spine, the root
+    chains = [c for c in chains if c.size]
+    lo, hi = model.limits
+    out = []
+    for i in range(n if chains else 0):
+        x = np.asarray(params, dtype=np.float64).copy()
+        c = chains[i % len(chains)]
+        x[c] = rng.uniform(lo[c], hi[c])
         out.append(x)
     return out
 

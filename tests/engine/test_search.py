@@ -9,7 +9,7 @@ from silpose.engine.observation import Observation
 from scipy.spatial.transform import Rotation
 
 from silpose.engine.search import (chain_parameters, covariance_samples, half_resolution, heading_turns, held_fit,
-                                   kinematic_flips, limbs, mirror_pose)
+                                   kinematic_flips, limb_resets, limbs, mirror_pose)
 
 
 def test_a_flipped_limb_keeps_its_image_and_length(model, camera):
@@ -74,6 +74,47 @@ def test_the_mirror_puts_each_joint_where_its_opposite_was_and_casts_the_same_si
     worst = min(iou(render_silhouette(model, bent, c), render_silhouette(model, mirror_pose(model, bent), c))
                 for c in ring)
     assert worst < 0.85
+
+
+def test_a_limb_reset_draws_one_limb_anew_within_its_limits(model):
+    """Start i draws limb i mod 4 (left arm, left leg, right arm, right leg), every estimated angle of
+    it within its limits, and nothing else; angles not estimated stay."""
+    x = model.pose(l_elbow=0.5, r_knee=0.4, lumbar_z=0.1)
+    lo, hi = model.limits
+    arm, leg, other_arm, other_leg = chain_parameters(model)[:4]
+    starts = limb_resets(model, x, 8, np.random.default_rng(1))
+    for i, y in enumerate(starts):
+        moved = np.flatnonzero(y != x)
+        assert set(moved) == set((arm, leg, other_arm, other_leg)[i % 4])
+        assert np.all(y >= lo) and np.all(y <= hi)
+    cols = np.setdiff1d(np.flatnonzero(model.estimated), [model.index["l_elbow"]])
+    for y in limb_resets(model, x, 4, np.random.default_rng(2), cols)[::4]:
+        assert y[model.index["l_elbow"]] == x[model.index["l_elbow"]] and (y[arm] != x[arm]).sum() == arm.size - 1
+
+
+def test_in_four_views_a_search_draws_limbs_anew_and_finds_an_arm_that_no_local_step_reaches(model):
+    """An arm fitted raised forward and twisted, the person's raised sideways and bent (as the four-view
+    mocap's kick began): around the fit no sample leaves its basin; a limb drawn anew does."""
+    ring = [Camera.look_at((4 * np.sin(a), 1.2, 4 * np.cos(a)), (0, 0.9, 0), width=240, height=180)
+            for a in np.linspace(0, 2 * np.pi, 4, endpoint=False) + 0.3]
+    truth = model.pose(root_ry=0.3, l_shoulder_z=0.98, l_shoulder_x=0.24, l_shoulder_y=0.45, l_elbow=2.2, r_knee=0.3)
+    wrong = model.pose(truth, l_shoulder_z=2.23, l_shoulder_x=1.03, l_shoulder_y=-1.57, l_elbow=2.4)
+    views = [Observation(c, render_silhouette(model, truth, c)) for c in ring]
+    opts = dict(terms=("attraction", "explanation"), max_iterations=10, rest=True)
+    fit = fit_frame(model, ring, views, wrong, **opts)
+    elbow = model.joint_names.index("l_elbow")
+
+    def searched(resets):
+        return min((search_frame(model, ring, views, fit, hypotheses=16, rounds=1, continuation=(), flips=False,
+                                 mirror=False, resets=resets, seed=seed, **opts) for seed in range(4)),
+                   key=lambda r: r.energy)
+
+    without, drawn = searched(0), searched(None)        # by default half the starts in several views
+    assert without.energy > 0.9 * fit.energy
+    assert drawn.energy < 0.6 * without.energy
+    off = np.linalg.norm(model.joint_positions(drawn.params)[elbow] - model.joint_positions(truth)[elbow])
+    assert off < 0.1 < np.linalg.norm(model.joint_positions(without.params)[elbow]
+                                      - model.joint_positions(truth)[elbow])
 
 
 def test_covariance_samples_follow_the_inverse_hessian(model, camera):
