@@ -104,8 +104,8 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
     resets : int, optional
         Starts per round with one limb's angles drawn uniformly within its limits
         (:func:`limb_resets`). By default, in several views half of those left after the turns,
-        the mirror and the flips, and in one view none (there a limb drawn anew explains one
-        silhouette about as well in many configurations). Four-view mocap, four subjects: 33.3 mm
+        the mirror and the flips, and in one view none (basin study, trials 10–49 from 20°: 32 of
+        40 at IoU ≥ 0.9 with 18 of them, 31 without). Four-view mocap, four subjects: 33.3 mm
         on average over the six clips without them, 29.9 with them (every clip as good or better;
         kick 34.7 → 26.0, run 46.2 → 42.4).
     scale : float
