@@ -75,8 +75,8 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
         Starts per round: the current best turned about the vertical by each
         of ``turns`` (:func:`heading_turns`), its ``mirror`` image, its kinematic flips (one per
         limb whose flip moves its end by more than 2 cm), ``resets`` with one limb drawn anew
-        (:func:`limb_resets`), the rest drawn from N(x*, scale² H⁻¹). All are fitted together for ``screen_iterations``
-        on a coarser mesh of the same body (:func:`screening_model`) in
+        (:func:`limb_resets`), the rest drawn from N(x*, scale² H⁻¹). All are fitted together
+        for ``screen_iterations`` on a coarser mesh of the same body (:func:`screening_model`) in
         ``screen_views`` of the views (:func:`screening_views`) at half
         resolution (:func:`half_resolution`), one
         :func:`~silpose.engine.fit.fit_batch`; the ``keep`` lowest (default
@@ -195,8 +195,9 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
         starts = heading_turns(model, best.params, turns) + ([mirror_pose(model, best.params)] if mirror else [])
         starts += kinematic_flips(model, best.params, cams[0].center) if flips else []
         starts = starts[:hypotheses]
-        starts += limb_resets(model, best.params, (hypotheses - len(starts)) // 2 if resets is None else
-                              min(resets, hypotheses - len(starts)), rng, cols) if len(cams) > 1 or resets else []
+        left = hypotheses - len(starts)
+        drawn = left // 2 if resets is None and len(cams) > 1 else min(resets or 0, left)
+        starts += limb_resets(model, best.params, drawn, rng, cols)
         n = hypotheses - len(starts)
         share = n // 4 if other is not None and other.hessian is not None else 0
         starts += covariance_samples(model, best, n - share, spread, rng, cols, chains=True)
