@@ -103,8 +103,8 @@ def search_frame(model: BodyModel, camera, silhouette, init, *, hypotheses: int 
         (:func:`limb_resets`). By default, in several views half of those left after the turns,
         the mirror and the flips, and in one view none (basin study, trials 10–49 from 20°: 32 of
         40 at IoU ≥ 0.9 with 18 of them, 31 without). Four-view mocap, four subjects: 33.3 mm
-        on average over the six clips without them, 29.9 with them (every clip as good or better;
-        kick 34.7 → 26.0, run 46.2 → 42.4).
+        on average over the six clips without them, 29.9 with them (each as good or better: kick
+        34.7 → 26.0, run 46.2 → 42.4; spin, not among them, 22.0 → 23.7).
     scale : float
         Inflation of the sampling standard deviations (steps capped at
         :data:`~.hypotheses.MAX_TURN` radians per angle and :data:`~.hypotheses.MAX_SHIFT` m for the root).
