@@ -435,7 +435,8 @@ def _steps(members, lower, upper, scaling, lam_max, xtol):
                 if predicted > 0 and np.linalg.norm(d[i]) <= radius[m]:   # x + d may round past a bound
                     out[m] = (np.clip(x[m] + d[i], lower, upper), predicted, lam[m], None)
                     continue
-            lam[m] *= 2.0 if ok[i] and predicted > 0 else 10.0
+            too_long = ok[i] and predicted > 0     # descends, but past the trust region: halve it
+            lam[m] *= 2.0 if too_long else 10.0
             if lam[m] > lam_max:
                 out[m] = (None, None, lam[m], "lam_max")
             else:

@@ -327,7 +327,7 @@ class Tracker:
             return raw, state.subject(raw), state
         apart = len(images) > 1 and len({id(e) for e in self.extractors}) == len(images)
         done = list((_EXTRACTION.map if apart else map)(view, range(len(images))))
-        return [d[0] for d in done], [d[1] for d in done], [d[2] for d in done]
+        return tuple(map(list, zip(*done)))
 
     def _judge(self, index: int, best: FitResult, *, recovered: bool) -> str:
         """The frame's status; a good fit joins the track, a failed one counts towards a restart."""
